@@ -1,0 +1,3 @@
+from evsumo.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Demand: every source produces the one trip table of :mod:`evsumo.demand.schema`."""

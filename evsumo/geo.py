@@ -1,0 +1,34 @@
+"""Vectorised great-circle and Manhattan distances in miles."""
+
+from __future__ import annotations
+
+import numpy as np
+
+EARTH_RADIUS_MI = 3958.7613
+
+
+def haversine_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
+    """Great-circle distance in miles; arguments broadcast like numpy arrays."""
+    p0, p1 = np.radians(lat0), np.radians(lat1)
+    dlat = p1 - p0
+    dlon = np.radians(np.asarray(lon1) - np.asarray(lon0))
+    a = np.sin(dlat / 2) ** 2 + np.cos(p0) * np.cos(p1) * np.sin(dlon / 2) ** 2
+    return 2 * EARTH_RADIUS_MI * np.arcsin(np.sqrt(np.clip(a, 0.0, 1.0)))
+
+
+def manhattan_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
+    """L1 distance in miles: the north-south plus the east-west great-circle legs."""
+    lat0, lat1 = np.asarray(lat0, float), np.asarray(lat1, float)
+    north_south = haversine_mi(lat0, lon0, lat1, lon0)
+    east_west = haversine_mi(lat1, lon0, lat1, lon1)
+    return north_south + east_west
+
+
+DISTANCES = {"haversine": haversine_mi, "manhattan": manhattan_mi}
+
+
+def to_local_xy_mi(lat, lon, lat_ref: float) -> np.ndarray:
+    """Equirectangular projection to miles around ``lat_ref``, for KD-trees over a city."""
+    lat, lon = np.asarray(lat, float), np.asarray(lon, float)
+    k = np.pi / 180 * EARTH_RADIUS_MI
+    return np.column_stack([lon * k * np.cos(np.radians(lat_ref)), lat * k])

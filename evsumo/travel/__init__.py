@@ -1,0 +1,1 @@
+"""Travel models: the only seam between the paper's teleport mode and SUMO co-simulation."""

@@ -1,0 +1,71 @@
+"""Fleet and charger state held in numpy arrays, updated in place by the engine."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from evsumo.domain.states import CarState
+from evsumo.geo import to_local_xy_mi
+
+
+class Fleet:
+    """Per-car arrays: state, SoC, position, and what the car is doing now.
+
+    Policies read these arrays; only the engine writes them.
+    """
+
+    def __init__(self, lat: np.ndarray, lon: np.ndarray, soc: np.ndarray, battery_kwh: float,
+                 kwh_per_mi: float, charge_kw: float):
+        n = len(lat)
+        self.size = n
+        self.lat = np.asarray(lat, float).copy()
+        self.lon = np.asarray(lon, float).copy()
+        self.soc = np.asarray(soc, float).copy()
+        self.state = np.full(n, int(CarState.IDLE), np.int8)
+        self.charger = np.full(n, -1, np.int32)       # station of the current charging activity
+        self.charge_start_s = np.full(n, np.nan)      # when the current charge began
+        self.queued_s = np.full(n, np.nan)            # when the car joined a charger queue
+        self.battery_kwh = float(battery_kwh)
+        self.kwh_per_mi = float(kwh_per_mi)
+        self.charge_kw = float(charge_kw)
+        self.initial_kwh = self.soc * self.battery_kwh
+        self.charged_kwh = np.zeros(n)
+        self.consumed_kwh = np.zeros(n)
+        self.process: list = [None] * n               # SimPy process of a charging activity
+        self.leg: list = [None] * n                   # the drive in progress, if any
+
+    def energy_kwh(self, car: int) -> float:
+        """Energy in the battery now."""
+        return float(self.soc[car]) * self.battery_kwh
+
+
+class Chargers:
+    """Charging stations: sites, posts, occupancy, FIFO queues and a spatial index."""
+
+    def __init__(self, lat: np.ndarray, lon: np.ndarray, posts: np.ndarray, lat_ref: float,
+                 minkowski_p: int):
+        self.size = len(lat)
+        self.lat = np.asarray(lat, float).copy()
+        self.lon = np.asarray(lon, float).copy()
+        self.posts = np.asarray(posts, np.int32).copy()
+        self.occupancy = np.zeros(self.size, np.int32)
+        self.driving_to = np.zeros(self.size, np.int32)
+        self.queue: list[deque[int]] = [deque() for _ in range(self.size)]
+        self.lat_ref = lat_ref
+        self.p = minkowski_p
+        self.xy = to_local_xy_mi(self.lat, self.lon, lat_ref)
+        self.tree = cKDTree(self.xy)
+
+    def busy(self, charger: int) -> bool:
+        """BUSY when every post is occupied (paper §3)."""
+        return bool(self.occupancy[charger] >= self.posts[charger])
+
+    def nearest(self, lat, lon, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of the ``k`` nearest stations (by the ranking geometry) of each point."""
+        xy = to_local_xy_mi(np.atleast_1d(lat), np.atleast_1d(lon), self.lat_ref)
+        k = min(k, self.size)
+        dist, idx = self.tree.query(xy, k=k, p=self.p)
+        return idx.reshape(len(xy), k), dist.reshape(len(xy), k)

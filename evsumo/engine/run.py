@@ -1,0 +1,122 @@
+"""Run one scenario end to end: prepare, simulate, write the run folder."""
+
+from __future__ import annotations
+
+import re
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import simpy
+
+from evsumo.demand.sources import load_demand
+from evsumo.domain.fleet import Chargers
+from evsumo.engine import setup
+from evsumo.engine.simulation import Simulation
+from evsumo.errors import EvsumoError
+from evsumo.output.recorder import Recorder
+from evsumo.output.results import write_results
+from evsumo.scenario.load import write_scenario
+from evsumo.scenario.model import Scenario
+from evsumo.travel.factory import make_travel
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Where a run's files are, its KPIs, and how long it took."""
+
+    run_dir: Path
+    kpis: dict
+    wall_s: float
+
+
+def new_run_dir(scenario: Scenario, out: str | Path | None) -> Path:
+    """``out`` if given, else ``<output.dir>/<name>-<timestamp>`` (never overwritten)."""
+    if out is not None:
+        path = Path(out)
+    else:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario.name)
+        path = Path(scenario.output.dir) / f"{safe}-{stamp}"
+        n = 1
+        while path.exists():
+            n += 1
+            path = Path(scenario.output.dir) / f"{safe}-{stamp}-{n}"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _progress(scenario: Scenario, enabled: bool):
+    """A tqdm bar over simulated minutes, or None."""
+    if not enabled:
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=round(scenario.duration_s / 60), unit="sim-min", file=sys.stderr,
+               desc=scenario.name, dynamic_ncols=True, mininterval=0.5)
+
+    def update(now_s: float) -> None:
+        target = min(round(now_s / 60), bar.total)
+        if target > bar.n:
+            bar.update(target - bar.n)
+
+    return bar, update
+
+
+def run_scenario(scenario: Scenario, out: str | Path | None = None,
+                 progress: bool | None = None) -> RunResult:
+    """Simulate ``scenario`` and write its run folder; partial results are kept on failure."""
+    started = time.perf_counter()
+    rng = setup.rng_streams(scenario.seed)
+    policies = setup.build_policies(scenario, rng["matching"])
+    trips = load_demand(scenario, rng["demand"])
+    run_dir = new_run_dir(scenario, out)
+    write_scenario(scenario, run_dir / "scenario.toml")
+    env = simpy.Environment()
+    travel = make_travel(scenario, seed=int(rng["travel"].integers(2**31 - 1)))
+    travel.start(env, run_dir)
+    sim = None
+    bar = None
+    try:
+        trips, off_network = setup.snap_trips(trips, travel)
+        if trips.empty:
+            raise EvsumoError("demand: every trip has an end off the road network")
+        size = scenario.fleet.size
+        lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"])
+        lat, lon = setup.snap_sites(lat, lon, travel, "chargers")
+        p = 1 if scenario.travel.distance == "manhattan" else 2
+        chargers = Chargers(lat, lon, posts, lat_ref=float(np.mean(trips.pickup_lat)),
+                            minkowski_p=p)
+        car_lat, car_lon = setup.car_positions(scenario, size, trips, rng["fleet"])
+        car_lat, car_lon = setup.snap_sites(car_lat, car_lon, travel, "fleet placement")
+        fleet = setup.build_fleet(scenario, car_lat, car_lon, rng["fleet"])
+        for car in range(fleet.size):
+            travel.place(car, float(car_lat[car]), float(car_lon[car]))
+        demand = setup.demand_arrays(trips, travel, chargers)
+        sim = Simulation(scenario, env, fleet, chargers, demand, travel, policies,
+                         Recorder(demand.size))
+        sim.counters["trips_dropped_off_network"] = off_network
+        show = scenario.output.progress if progress is None else progress
+        bar, update = _progress(scenario, show)
+        sim.run(scenario.duration_s, scenario.output.timeseries_step_s, update)
+    except Exception as exc:
+        if sim is not None:
+            try:
+                write_results(run_dir, sim, scenario, trips, time.perf_counter() - started,
+                              partial=True)
+            finally:
+                travel.close()
+        else:
+            travel.close()
+        if isinstance(exc, EvsumoError):
+            raise EvsumoError(f"{exc} (results so far in {run_dir})") from exc
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    travel.close()
+    kpis = write_results(run_dir, sim, scenario, trips, time.perf_counter() - started)
+    return RunResult(run_dir, kpis, time.perf_counter() - started)

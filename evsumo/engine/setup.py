@@ -1,0 +1,151 @@
+"""Everything a run needs before time starts: seeds, demand, sites, fleet, policies."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from evsumo.demand.schema import REQUIRED
+from evsumo.domain.fleet import Chargers, Fleet
+from evsumo.engine.simulation import Demand, Policies
+from evsumo.errors import EvsumoError
+from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
+from evsumo.scenario.model import Scenario
+from evsumo.travel.base import TravelModel
+
+RNG_STREAMS = ("demand", "fleet", "chargers", "matching", "travel")
+
+
+def rng_streams(seed: int) -> dict[str, np.random.Generator]:
+    """One independent generator per concern, spawned from the scenario seed."""
+    children = np.random.SeedSequence(seed).spawn(len(RNG_STREAMS))
+    return {name: np.random.default_rng(c) for name, c in zip(RNG_STREAMS, children, strict=True)}
+
+
+def _points_file(path, what: str) -> pd.DataFrame:
+    try:
+        table = pd.read_parquet(path) if str(path).endswith(".parquet") else pd.read_csv(path)
+    except FileNotFoundError:
+        raise EvsumoError(f"{what} file not found: {path}") from None
+    except Exception as exc:  # noqa: BLE001 - any parser failure is a bad user file
+        raise EvsumoError(f"{what} file {path}: cannot read ({exc})") from None
+    if not {"lat", "lon"} <= set(table.columns) or table.empty:
+        raise EvsumoError(f"{what} file {path}: needs non-empty lat and lon columns")
+    if not np.isfinite(table[["lat", "lon"]].to_numpy(float)).all():
+        raise EvsumoError(f"{what} file {path}: NaN coordinates")
+    return table
+
+
+def _bounds(scenario: Scenario, trips: pd.DataFrame):
+    if scenario.demand.source == "synthetic":
+        return scenario.demand.bounds
+    return (trips.pickup_lat.min(), trips.pickup_lat.max(),
+            trips.pickup_lon.min(), trips.pickup_lon.max())
+
+
+def _uniform(n: int, bounds, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    from evsumo.demand.synthetic import uniform_on_sphere
+    return uniform_on_sphere(n, bounds, rng)
+
+
+def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Generator):
+    """Station positions and posts: random pickup points in a percentile window, uniform, or file."""
+    c = scenario.chargers
+    if c.placement == "file":
+        table = _points_file(scenario.resolve(c.file), "charger")
+        posts = table["posts"].to_numpy(int) if "posts" in table else np.full(len(table), c.posts)
+        return table["lat"].to_numpy(float), table["lon"].to_numpy(float), posts
+    if c.placement == "uniform":
+        lat, lon = _uniform(c.count, _bounds(scenario, trips), rng)
+        return lat, lon, np.full(c.count, c.posts)
+    lo, hi = c.percentile_bounds
+    lat, lon = trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy()
+    la, lb = np.percentile(lat, [lo, hi])
+    oa, ob = np.percentile(lon, [lo, hi])
+    pool = np.flatnonzero((lat >= la) & (lat <= lb) & (lon >= oa) & (lon <= ob))
+    if pool.size == 0:
+        raise EvsumoError("chargers: no pickup point inside chargers.percentile_bounds")
+    pick = rng.choice(pool, size=c.count, replace=c.count > pool.size)
+    return lat[pick], lon[pick], np.full(c.count, c.posts)
+
+
+def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame,
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Initial car positions: random pickup points, uniform in bounds, or from a file."""
+    f = scenario.fleet
+    if f.placement == "file":
+        table = _points_file(scenario.resolve(f.placement_file), "fleet placement")
+        if len(table) < size:
+            raise EvsumoError(f"fleet placement file has {len(table)} rows for {size} cars")
+        return table["lat"].to_numpy(float)[:size], table["lon"].to_numpy(float)[:size]
+    if f.placement == "uniform":
+        return _uniform(size, _bounds(scenario, trips), rng)
+    pick = rng.integers(0, len(trips), size)
+    return trips.pickup_lat.to_numpy()[pick], trips.pickup_lon.to_numpy()[pick]
+
+
+def snap_trips(trips: pd.DataFrame, travel: TravelModel) -> tuple[pd.DataFrame, int]:
+    """Move trip ends onto the travel model's space; drop (and count) those off the network."""
+    pick = travel.snap(trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy())
+    drop = travel.snap(trips.dropoff_lat.to_numpy(), trips.dropoff_lon.to_numpy())
+    ok = pick.ok & drop.ok
+    out = trips.copy()
+    out["pickup_lat"], out["pickup_lon"] = pick.lat, pick.lon
+    out["dropoff_lat"], out["dropoff_lon"] = drop.lat, drop.lon
+    return out[ok].reset_index(drop=True), int((~ok).sum())
+
+
+def snap_sites(lat, lon, travel: TravelModel, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Snap stations or car positions; a site off the network is an error, not a silent move."""
+    snapped = travel.snap(lat, lon)
+    if not snapped.ok.all():
+        bad = int(np.flatnonzero(~snapped.ok)[0])
+        raise EvsumoError(f"{what}: {int((~snapped.ok).sum())} site(s) off the road network "
+                          f"(first at {lat[bad]:.5f}, {lon[bad]:.5f})")
+    return snapped.lat, snapped.lon
+
+
+def demand_arrays(trips: pd.DataFrame, travel: TravelModel, chargers: Chargers) -> Demand:
+    """The trip table as engine arrays, with estimated trip miles and charger reserve."""
+    cols = {c: trips[c].to_numpy(float) for c in REQUIRED}
+    trip_mi, _ = travel.estimate(cols["pickup_lat"], cols["pickup_lon"],
+                                 cols["dropoff_lat"], cols["dropoff_lon"])
+    idx, _ = chargers.nearest(cols["dropoff_lat"], cols["dropoff_lon"], k=1)
+    idx = idx[:, 0]
+    reserve_mi, _ = travel.estimate(cols["dropoff_lat"], cols["dropoff_lon"],
+                                    chargers.lat[idx], chargers.lon[idx])
+    return Demand(cols["request_time_s"], cols["pickup_lat"], cols["pickup_lon"],
+                  cols["dropoff_lat"], cols["dropoff_lon"], np.asarray(trip_mi, float),
+                  np.asarray(reserve_mi, float))
+
+
+def build_fleet(scenario: Scenario, lat, lon, rng: np.random.Generator) -> Fleet:
+    """Cars at their positions with SoC drawn uniformly from the initial range."""
+    f = scenario.fleet
+    soc = rng.uniform(f.initial_soc_min, f.initial_soc_max, len(lat))
+    return Fleet(lat, lon, soc, f.battery_kwh, f.consumption_wh_per_mi / 1000.0, f.charge_rate_kw)
+
+
+def build_policies(scenario: Scenario, rng: np.random.Generator) -> Policies:
+    """Instantiate the registered policies the scenario names."""
+    m, c = scenario.matching, scenario.charging
+    return Policies(
+        available=AVAILABLE_SETS.get(m.available),
+        selector=SELECTORS.get(m.policy)(m, rng),
+        threshold=THRESHOLDS.get(c.threshold)(c, scenario.start),
+        charger_choice=CHARGER_CHOICES.get(c.charger_choice)(c),
+    )
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """Inputs of one simulation, ready to run."""
+
+    trips: pd.DataFrame
+    demand: Demand
+    fleet: Fleet
+    chargers: Chargers
+    policies: Policies
+    dropped_off_network: int

@@ -1,0 +1,356 @@
+"""The fleet controller: the paper's Algorithms 1–5 as SimPy processes over numpy state.
+
+One :class:`Simulation` owns the SimPy environment, the fleet and charger arrays, the
+policies and the recorder. It never knows which travel model moves the cars: every drive
+goes through ``travel.drive`` and every interrupted drive through ``travel.interrupt``.
+
+State changes that must be seen at once by the next request at the same instant (a car
+being matched, a charge being interrupted) are made synchronously in the caller; SimPy
+processes only wait for drives and charges to end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import simpy
+
+from evsumo.domain.fleet import Chargers, Fleet
+from evsumo.domain.states import CHARGING_STATES, CarState, TripState
+from evsumo.policies.charging import available_chargers
+from evsumo.policies.matching import Candidates
+from evsumo.travel.base import TravelModel
+
+S = CarState
+STATE_NAMES = {s: s.name for s in CarState}
+
+
+@dataclass(frozen=True)
+class Demand:
+    """The trip table as arrays (times in s from start, positions in degrees)."""
+
+    time_s: np.ndarray
+    pickup_lat: np.ndarray
+    pickup_lon: np.ndarray
+    dropoff_lat: np.ndarray
+    dropoff_lon: np.ndarray
+    trip_mi: np.ndarray          # estimated trip miles (the travel model's estimate)
+    reserve_mi: np.ndarray       # estimated miles from the drop-off to its nearest charger
+
+    @property
+    def size(self) -> int:
+        return len(self.time_s)
+
+
+@dataclass(frozen=True)
+class Policies:
+    """The policy objects of one run."""
+
+    available: object
+    selector: object
+    threshold: object
+    charger_choice: object
+
+
+class Simulation:
+    """A run of the fleet controller over one demand."""
+
+    def __init__(self, scenario, env: simpy.Environment, fleet: Fleet, chargers: Chargers,
+                 demand: Demand, travel: TravelModel, policies: Policies, recorder):
+        self.scenario = scenario
+        self.env = env
+        self.fleet = fleet
+        self.chargers = chargers
+        self.demand = demand
+        self.travel = travel
+        self.policies = policies
+        self.rec = recorder
+        self.match_cfg = scenario.matching
+        self.charge_cfg = scenario.charging
+        self.trips_in_progress = 0
+        self._drained: simpy.Event | None = None
+        self.counters = {"stranded_no_reachable_charger": 0, "battery_depleted": 0,
+                         "failed_legs": 0}
+        self._after_arrival = getattr(policies.selector, "after_arrival", None)
+        self._min_kwh = scenario.matching.min_soc * fleet.battery_kwh
+
+    # -- bookkeeping -------------------------------------------------------------------
+    def _set_state(self, car: int, state: CarState, trip: int = -1, charger: int = -1) -> None:
+        f = self.fleet
+        f.state[car] = state
+        self.rec.event(self.env.now, "car", STATE_NAMES[state], car, trip, charger,
+                       float(f.soc[car]), float(f.lat[car]), float(f.lon[car]))
+
+    def _trip_state(self, trip: int, state: TripState, car: int = -1, reason: str = "") -> None:
+        self.rec.trip_state[trip] = state
+        if reason:
+            self.rec.trip_reason[trip] = reason
+        d = self.demand
+        self.rec.event(self.env.now, "trip", state.name, car, trip, -1, np.nan,
+                       float(d.pickup_lat[trip]), float(d.pickup_lon[trip]))
+
+    def _charger_event(self, charger: int) -> None:
+        c = self.chargers
+        state = "BUSY" if c.busy(charger) else "AVAILABLE"
+        self.rec.event(self.env.now, "charger", state, -1, -1, charger,
+                       np.nan, float(c.lat[charger]), float(c.lon[charger]))
+
+    def _consume(self, car: int, miles: float) -> None:
+        f = self.fleet
+        need = miles * f.kwh_per_mi
+        have = f.soc[car] * f.battery_kwh
+        if need > have:
+            self.counters["battery_depleted"] += 1
+            need = have
+        f.consumed_kwh[car] += need
+        f.soc[car] = (have - need) / f.battery_kwh
+
+    def _arrive(self, car: int, leg, result, trip: int = -1, charger: int = -1) -> None:
+        """Account a finished (or interrupted) leg: energy, position, the leg record."""
+        f = self.fleet
+        self._consume(car, result.distance_mi)
+        f.lat[car], f.lon[car] = result.lat, result.lon
+        f.leg[car] = None
+        outcome = result.failed or "arrived"
+        if result.failed:
+            self.counters["failed_legs"] += 1
+        self.rec.legs.append((car, trip, charger, leg.kind, leg.start_s, self.env.now,
+                              result.distance_mi, leg.estimate_mi, leg.estimate_s, outcome))
+
+    # -- arrivals ---------------------------------------------------------------------
+    def arrivals(self):
+        """The arrival process: for each request, run the charging policy, then matching."""
+        d = self.demand
+        for trip in range(d.size):
+            wait = d.time_s[trip] - self.env.now
+            if wait > 0:
+                yield self.env.timeout(wait)
+            self.send_cars_to_chargers()
+            self.match(trip)
+
+    def match(self, trip: int) -> None:
+        """Paper §5.1: filter the available cars, let the selector choose, start the trip."""
+        f, d, cfg = self.fleet, self.demand, self.match_cfg
+        self._trip_state(trip, TripState.WAITING)
+        mask = self.policies.available(f, self.env.now, cfg)
+        if not self.charge_cfg.interruption:
+            mask &= f.state == S.IDLE
+        cars = np.flatnonzero(mask)
+        chosen = -1
+        if cars.size:
+            plat, plon = d.pickup_lat[trip], d.pickup_lon[trip]
+            pickup_mi, pickup_s = self.travel.estimate(f.lat[cars], f.lon[cars], plat, plon)
+            need = (pickup_mi + d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi
+            soc = f.soc[cars]
+            cand = Candidates(cars, pickup_mi, pickup_s, soc,
+                              soc * f.battery_kwh - need >= self._min_kwh)
+            i = self.policies.selector.select(cand)
+            chosen = int(cars[i]) if i >= 0 else -1
+        if self._after_arrival is not None:
+            self._after_arrival(f, self.env.now, chosen >= 0)
+        if chosen < 0:
+            if cars.size == 0:
+                self._trip_state(trip, TripState.UNAVAILABLE)
+            self._trip_state(trip, TripState.RENEGED,
+                             reason="no_car" if cars.size == 0 else "no_feasible_car")
+            return
+        self.start_trip(chosen, trip)
+
+    # -- Algorithm 1: run trip ------------------------------------------------------------
+    def start_trip(self, car: int, trip: int) -> None:
+        """Interrupt any charging activity, mark the match, and start driving to the pickup."""
+        f, d = self.fleet, self.demand
+        if f.state[car] in CHARGING_STATES:
+            self.interrupt_charging(car)
+        self.rec.trip_car[trip] = car
+        self._trip_state(trip, TripState.MATCHED, car)
+        self._set_state(car, S.DRIVING_WITHOUT_PASSENGER, trip)
+        leg = self.travel.drive(car, "pickup", (f.lat[car], f.lon[car]),
+                                (d.pickup_lat[trip], d.pickup_lon[trip]))
+        f.leg[car] = leg
+        self.trips_in_progress += 1
+        self.env.process(self._run_trip(car, trip, leg))
+
+    def _run_trip(self, car: int, trip: int, pickup):
+        yield from self._drive_passenger(car, trip, pickup)
+        self.trips_in_progress -= 1
+        if self.trips_in_progress == 0 and self._drained is not None:
+            self._drained.succeed()
+
+    def _drive_passenger(self, car: int, trip: int, pickup):
+        f, d, rec = self.fleet, self.demand, self.rec
+        result = yield pickup.done
+        self._arrive(car, pickup, result, trip)
+        rec.trip_pickup_s[trip] = self.env.now - pickup.start_s
+        if result.failed:
+            self._trip_state(trip, TripState.FAILED, car, reason=f"pickup_{result.failed}")
+            self._set_state(car, S.IDLE, trip)
+            return
+        self._set_state(car, S.DRIVING_WITH_PASSENGER, trip)
+        leg = self.travel.drive(car, "trip", (f.lat[car], f.lon[car]),
+                                (d.dropoff_lat[trip], d.dropoff_lon[trip]))
+        f.leg[car] = leg
+        result = yield leg.done
+        self._arrive(car, leg, result, trip)
+        rec.trip_drive_s[trip] = self.env.now - leg.start_s
+        rec.trip_drive_mi[trip] = result.distance_mi
+        if result.failed:
+            self._trip_state(trip, TripState.FAILED, car, reason=f"trip_{result.failed}")
+        else:
+            self._trip_state(trip, TripState.COMPLETED, car)
+        self._set_state(car, S.IDLE, trip)
+
+    # -- charging policy --------------------------------------------------------------
+    def send_cars_to_chargers(self) -> None:
+        """Paper §5.2: idle cars with SoC ≤ C(t) go to an available, reachable charger."""
+        f, ch, cfg = self.fleet, self.chargers, self.charge_cfg
+        c_t = self.policies.threshold.value(self.env.now)
+        cars = np.flatnonzero((f.state == S.IDLE) & (f.soc <= c_t) & (f.soc < cfg.target_soc))
+        if cars.size == 0:
+            return
+        available = available_chargers(ch, cfg.alpha)
+        while cars.size and available.any():
+            choice = self.policies.charger_choice.choose(f.lat[cars], f.lon[cars], ch, available)
+            rest = []
+            for k, (car, charger) in enumerate(zip(cars.tolist(), choice.tolist(), strict=True)):
+                if charger < 0:
+                    continue
+                if not available[charger]:       # filled by an earlier car of this batch
+                    rest = cars[k:]
+                    break
+                miles, _ = self.travel.estimate(f.lat[car], f.lon[car], ch.lat[charger],
+                                                ch.lon[charger])
+                if float(miles) * f.kwh_per_mi > f.soc[car] * f.battery_kwh:
+                    self.counters["stranded_no_reachable_charger"] += 1
+                    continue
+                self.drive_to_charger(car, charger)
+                free = ch.posts[charger] - ch.occupancy[charger]
+                available[charger] = free > cfg.alpha * ch.driving_to[charger]
+            cars = np.asarray(rest, dtype=np.int64)
+
+    # -- Algorithm 2: drive to the charger -----------------------------------------------
+    def drive_to_charger(self, car: int, charger: int) -> None:
+        f, ch = self.fleet, self.chargers
+        f.charger[car] = charger
+        ch.driving_to[charger] += 1
+        self._set_state(car, S.DRIVING_TO_CHARGER, charger=charger)
+        leg = self.travel.drive(car, "to_charger", (f.lat[car], f.lon[car]),
+                                (ch.lat[charger], ch.lon[charger]))
+        f.leg[car] = leg
+        f.process[car] = self.env.process(self._drive_to_charger(car, charger, leg))
+
+    def _drive_to_charger(self, car: int, charger: int, leg):
+        try:
+            result = yield leg.done
+        except simpy.Interrupt:
+            return
+        f, ch = self.fleet, self.chargers
+        self._arrive(car, leg, result, charger=charger)
+        ch.driving_to[charger] -= 1
+        f.process[car] = None
+        if result.failed:
+            f.charger[car] = -1
+            self._set_state(car, S.IDLE, charger=charger)
+            return
+        self._set_state(car, S.WAITING_FOR_CHARGER, charger=charger)
+        ch.queue[charger].append(car)
+        f.queued_s[car] = self.env.now
+        self.serve_queue(charger)
+
+    # -- Algorithm 5: queueing at the charger ---------------------------------------------
+    def serve_queue(self, charger: int) -> None:
+        """Move cars from the FIFO queue to free posts until the station is busy."""
+        f, ch = self.fleet, self.chargers
+        queue = ch.queue[charger]
+        while queue and not ch.busy(charger):
+            car = queue.popleft()
+            ch.occupancy[charger] += 1
+            f.charge_start_s[car] = self.env.now
+            self._set_state(car, S.CHARGING, charger=charger)
+            if ch.busy(charger):
+                self._charger_event(charger)
+            kwh = (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh
+            hours = max(kwh, 0.0) / f.charge_kw
+            f.process[car] = self.env.process(self._charge(car, charger, hours * 3600))
+
+    # -- Algorithm 3: car charging --------------------------------------------------------
+    def _charge(self, car: int, charger: int, seconds: float):
+        try:
+            yield self.env.timeout(seconds)
+        except simpy.Interrupt:
+            return
+        f = self.fleet
+        kwh = (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh
+        self._end_charge(car, charger, max(kwh, 0.0), "full")
+        f.soc[car] = self.charge_cfg.target_soc
+        self._set_state(car, S.IDLE, charger=charger)
+        self.serve_queue(charger)
+
+    def _end_charge(self, car: int, charger: int, kwh: float, outcome: str) -> None:
+        f, ch = self.fleet, self.chargers
+        was_busy = ch.busy(charger)
+        f.charged_kwh[car] += kwh
+        f.soc[car] = min(1.0, f.soc[car] + kwh / f.battery_kwh)
+        ch.occupancy[charger] -= 1
+        self.rec.sessions.append((car, charger, f.queued_s[car], f.charge_start_s[car],
+                                  self.env.now, kwh, outcome))
+        f.charger[car] = -1
+        f.charge_start_s[car] = np.nan
+        f.process[car] = None
+        if was_busy:
+            self._charger_event(charger)
+
+    # -- Algorithm 4: interrupt charging -------------------------------------------------
+    def interrupt_charging(self, car: int) -> None:
+        """Stop the car's charging activity now, with partial SoC and position (paper Alg. 4)."""
+        f, ch = self.fleet, self.chargers
+        charger = int(f.charger[car])
+        state = f.state[car]
+        if state == S.DRIVING_TO_CHARGER:
+            leg = f.leg[car]
+            result = self.travel.interrupt(leg)
+            self._arrive(car, leg, result, charger=charger)
+            self.rec.legs[-1] = self.rec.legs[-1][:-1] + ("interrupted",)
+            ch.driving_to[charger] -= 1
+            f.process[car].interrupt()
+            f.process[car] = None
+            f.charger[car] = -1
+        elif state == S.WAITING_FOR_CHARGER:
+            ch.queue[charger].remove(car)
+            self.rec.sessions.append((car, charger, f.queued_s[car], np.nan, self.env.now,
+                                      0.0, "left_queue"))
+            f.charger[car] = -1
+        elif state == S.CHARGING:
+            hours = (self.env.now - f.charge_start_s[car]) / 3600.0
+            kwh = min(f.charge_kw * hours,
+                      (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh)
+            f.process[car].interrupt()
+            self._end_charge(car, charger, max(kwh, 0.0), "interrupted")
+        self.rec.event(self.env.now, "interrupt", STATE_NAMES[state], car, -1, charger,
+                       float(f.soc[car]), float(f.lat[car]), float(f.lon[car]))
+        self._set_state(car, S.IDLE, charger=charger)
+        if state == S.CHARGING:
+            self.serve_queue(charger)
+
+    # -- time series and the run ----------------------------------------------------------
+    def sampler(self, step_s: float, progress=None):
+        """Sample cars per state, average SoC and charger use every ``step_s``."""
+        f, ch = self.fleet, self.chargers
+        while True:
+            counts = np.bincount(f.state, minlength=6)
+            queued = sum(len(q) for q in ch.queue)
+            self.rec.samples.append((self.env.now, *counts.tolist(), float(f.soc.mean()),
+                                     int(np.count_nonzero(ch.occupancy >= ch.posts)), queued))
+            if progress is not None:
+                progress(self.env.now)
+            yield self.env.timeout(step_s)
+
+    def run(self, horizon_s: float, step_s: float, progress=None) -> None:
+        """Run arrivals until the horizon, then let matched trips finish."""
+        self.env.process(self.arrivals())
+        self.env.process(self.sampler(step_s, progress))
+        self.env.run(until=horizon_s)
+        if self.trips_in_progress:
+            self._drained = self.env.event()
+            self.env.run(until=self._drained)

@@ -1,0 +1,101 @@
+"""The paper's Data Table and the extra KPIs, computed from a run's tables.
+
+Exact definitions are in ``docs/kpis.md``; each function here is one of them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from evsumo.domain.states import TripState
+
+#: (key, label, unit) of the KPIs printed in the table, in the paper's order first.
+TABLE = [
+    ("avg_trip_time_min", "Average trip time", "min"),
+    ("avg_trip_distance_mi", "Average trip distance", "mi"),
+    ("avg_pickup_time_min", "Average pickup time", "min"),
+    ("avg_time_to_charger_min", "Average time to chargers", "min"),
+    ("trips_to_charger_per_car_per_hour", "Trips to charger per car per hour", ""),
+    ("avg_soc", "Average SoC over time over cars", ""),
+    ("service_level", "Service level", "%"),
+    ("workload_served", "Workload served", "%"),
+    ("p50_pickup_time_min", "Pickup time p50", "min"),
+    ("p90_pickup_time_min", "Pickup time p90", "min"),
+    ("avg_queue_wait_min", "Charger queue wait, mean", "min"),
+    ("p90_queue_wait_min", "Charger queue wait p90", "min"),
+    ("requests", "Requests", ""),
+    ("completed", "Trips completed", ""),
+    ("reneged", "Requests dropped", ""),
+    ("fleet_size", "Fleet size", ""),
+    ("chargers", "Chargers (stations)", ""),
+]
+
+
+def _mean(x) -> float:
+    x = np.asarray(x, float)
+    return float(np.nanmean(x)) if x.size and np.isfinite(x).any() else float("nan")
+
+
+def _pct(x, q) -> float:
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return float(np.percentile(x, q)) if x.size else float("nan")
+
+
+def compute_kpis(trips: pd.DataFrame, legs: pd.DataFrame, sessions: pd.DataFrame,
+                 samples: pd.DataFrame, fleet_size: int, n_chargers: int,
+                 duration_h: float) -> dict:
+    """Every KPI of the run as a flat dict of numbers."""
+    state = trips["state"].to_numpy()
+    done = state == TripState.COMPLETED
+    pickup_min = trips["pickup_s"].to_numpy()[done] / 60.0
+    to_charger = legs[legs["leg"] == "to_charger"]
+    arrived = to_charger[to_charger["outcome"] == "arrived"]
+    plugged = sessions[np.isfinite(sessions["plug_s"].to_numpy(float))]
+    wait_min = (plugged["plug_s"] - plugged["arrive_s"]).to_numpy(float) / 60.0
+    requested_mi = trips["requested_mi"].to_numpy()
+    return {
+        "avg_trip_time_min": _mean(trips["drive_s"].to_numpy()[done] / 60.0),
+        "avg_trip_distance_mi": _mean(trips["drive_mi"].to_numpy()[done]),
+        "avg_pickup_time_min": _mean(pickup_min),
+        "avg_time_to_charger_min": _mean((arrived["end_s"] - arrived["start_s"]) / 60.0),
+        "trips_to_charger_per_car_per_hour": len(to_charger) / (fleet_size * duration_h),
+        "avg_soc": _mean(samples["avg_soc"]),
+        "service_level": float(done.mean()) * 100.0,
+        "workload_served": float(requested_mi[done].sum() / requested_mi.sum()) * 100.0,
+        "p50_pickup_time_min": _pct(pickup_min, 50),
+        "p90_pickup_time_min": _pct(pickup_min, 90),
+        "avg_queue_wait_min": _mean(wait_min),
+        "p90_queue_wait_min": _pct(wait_min, 90),
+        "requests": int(len(trips)),
+        "completed": int(done.sum()),
+        "reneged": int((state == TripState.RENEGED).sum()),
+        "failed": int((state == TripState.FAILED).sum()),
+        "fleet_size": int(fleet_size),
+        "chargers": int(n_chargers),
+        "charges_full": int((sessions["outcome"] == "full").sum()),
+        "charges_interrupted": int((sessions["outcome"] == "interrupted").sum()),
+        "left_queue": int((sessions["outcome"] == "left_queue").sum()),
+        "drives_to_charger_interrupted": int((to_charger["outcome"] == "interrupted").sum()),
+    }
+
+
+def format_table(kpis: dict) -> str:
+    """The KPIs as an aligned two-column text table."""
+    rows = []
+    for key, label, unit in TABLE:
+        value = kpis.get(key)
+        if value is None:
+            continue
+        if isinstance(value, int):
+            text = f"{value:,}"
+        elif unit == "%":
+            text = f"{value:.2f}%"
+        else:
+            text = f"{value:.2f}" + (f" {unit}" if unit else "")
+        rows.append((label, text))
+    width = max(len(label) for label, _ in rows)
+    line = "-" * (width + 16)
+    body = "\n".join(f"{label:<{width}}  {text:>12}" for label, text in rows)
+    return f"{line}\n{body}\n{line}"

@@ -1,0 +1,92 @@
+"""Write a run folder: tables (Parquet/CSV), KPIs (JSON), plots (PNG)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from evsumo.domain.states import TripState
+from evsumo.output import plots
+from evsumo.output.kpis import compute_kpis
+
+
+def trip_table(sim, trips: pd.DataFrame) -> pd.DataFrame:
+    """One row per request: its outcome, car, and the times and miles it was served with."""
+    d, rec = sim.demand, sim.rec
+    names = {int(s): s.name for s in TripState}
+    _, requested_s = sim.travel.estimate(d.pickup_lat, d.pickup_lon, d.dropoff_lat, d.dropoff_lon)
+    out = trips.copy()
+    out["state"] = rec.trip_state
+    out["outcome"] = pd.Categorical([names.get(int(s), "NONE") for s in rec.trip_state])
+    out["reason"] = rec.trip_reason
+    out["car"] = rec.trip_car
+    out["pickup_s"] = rec.trip_pickup_s
+    out["drive_s"] = rec.trip_drive_s
+    out["drive_mi"] = rec.trip_drive_mi
+    out["requested_mi"] = d.trip_mi
+    out["requested_s"] = requested_s
+    return out
+
+
+def write_results(run_dir: Path, sim, scenario, trips: pd.DataFrame, wall_s: float,
+                  partial: bool = False) -> dict:
+    """Write every table, the KPIs and the plots; return the KPIs."""
+    run_dir = Path(run_dir)
+    events = sim.rec.event_table()
+    legs = sim.rec.leg_table()
+    sessions = sim.rec.session_table()
+    samples = sim.rec.sample_table()
+    table = trip_table(sim, trips)
+    events.to_parquet(run_dir / "events.parquet", index=False)
+    legs.to_parquet(run_dir / "legs.parquet", index=False)
+    sessions.to_parquet(run_dir / "charging_sessions.parquet", index=False)
+    table.to_parquet(run_dir / "trips.parquet", index=False)
+    samples.to_parquet(run_dir / "timeseries.parquet", index=False)
+    samples.to_csv(run_dir / "timeseries.csv", index=False)
+    pd.DataFrame({"lat": sim.chargers.lat, "lon": sim.chargers.lon,
+                  "posts": sim.chargers.posts}).to_csv(run_dir / "chargers.csv", index=False)
+    trajectory = getattr(sim.policies.selector, "trajectory", None)
+    if trajectory is not None:
+        pd.DataFrame(trajectory, columns=["time_s", "d"]).to_csv(run_dir / "d_trajectory.csv",
+                                                                 index=False)
+    kpis = compute_kpis(table, legs, sessions, samples, sim.fleet.size, sim.chargers.size,
+                        scenario.duration_h)
+    kpis.update(sim.counters)
+    kpis.update(sim.travel.stats())
+    kpis.update({
+        "travel_model": sim.travel.name,
+        "partial": partial,
+        "sim_time_s": float(sim.env.now),
+        "wall_s": float(wall_s),
+        "events": int(len(events)),
+        "energy_initial_kwh": float(sim.fleet.initial_kwh.sum()),
+        "energy_charged_kwh": float(sim.fleet.charged_kwh.sum()),
+        "energy_consumed_kwh": float(sim.fleet.consumed_kwh.sum()),
+        "energy_final_kwh": float(sim.fleet.soc.sum() * sim.fleet.battery_kwh),
+    })
+    if trajectory is not None:
+        kpis["adaptive_d_max"] = int(max(d for _, d in trajectory))
+    (run_dir / "kpis.json").write_text(json.dumps(_plain(kpis), indent=2) + "\n")
+    if scenario.output.plots and len(samples) > 1:
+        plots.stack_plot(samples, table, run_dir / "fleet_states.png", scenario.name)
+        done = table["state"].to_numpy() == TripState.COMPLETED
+        plots.pickup_histogram(table["pickup_s"].to_numpy()[done] / 60.0,
+                               run_dir / "pickup_times.png")
+        plots.charger_scatter(table, sim.chargers.lat, sim.chargers.lon,
+                              run_dir / "chargers.png")
+    return kpis
+
+
+def _plain(kpis: dict) -> dict:
+    """JSON-safe values (NaN becomes null)."""
+    out = {}
+    for k, v in kpis.items():
+        if isinstance(v, (np.integer,)):
+            v = int(v)
+        elif isinstance(v, (float, np.floating)):
+            v = None if not np.isfinite(v) else float(v)
+        out[k] = v
+    return out

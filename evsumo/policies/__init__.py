@@ -1,0 +1,17 @@
+"""Matching and charging policies, registered by name (paper §5).
+
+Importing this package registers the built-in policies; a user adds one with the
+``register`` decorator of the matching registry, e.g.::
+
+    from evsumo.policies.registry import SELECTORS
+
+    @SELECTORS.register("random_nearby")
+    class RandomNearby:
+        def __init__(self, cfg, rng): ...
+        def select(self, cand): ...
+"""
+
+from evsumo.policies import available, charging, matching  # noqa: F401 - registers built-ins
+from evsumo.policies.registry import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
+
+__all__ = ["AVAILABLE_SETS", "CHARGER_CHOICES", "SELECTORS", "THRESHOLDS"]

@@ -1,0 +1,110 @@
+"""Charging policies (paper §5.2): threshold C(t), the alpha rule, and the charger choice."""
+
+from __future__ import annotations
+
+import bisect
+from datetime import datetime
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from evsumo.domain.fleet import Chargers
+from evsumo.geo import to_local_xy_mi
+from evsumo.policies.registry import CHARGER_CHOICES, THRESHOLDS
+from evsumo.scenario.model import ChargingSection
+
+
+class _HourOfDay:
+    """Hour of day (local) of a simulation time, given the scenario start."""
+
+    def __init__(self, start: datetime):
+        self.offset_s = start.hour * 3600 + start.minute * 60 + start.second
+
+    def hour(self, now_s: float) -> float:
+        return ((self.offset_s + now_s) % 86400.0) / 3600.0
+
+
+@THRESHOLDS.register("always")
+class AlwaysThreshold(_HourOfDay):
+    """Charge idle cars all the time: C(t) = ``always_value`` (0.95)."""
+
+    def __init__(self, cfg: ChargingSection, start: datetime):
+        super().__init__(start)
+        self.c = cfg.always_value
+
+    def value(self, now_s: float) -> float:
+        return self.c
+
+
+@THRESHOLDS.register("night")
+class NightThreshold(_HourOfDay):
+    """Charge primarily at night: ``night_value`` in [night_start_h, night_end_h), else day."""
+
+    def __init__(self, cfg: ChargingSection, start: datetime):
+        super().__init__(start)
+        self.cfg = cfg
+
+    def value(self, now_s: float) -> float:
+        h, c = self.hour(now_s), self.cfg
+        if c.night_start_h > c.night_end_h:
+            night = h >= c.night_start_h or h < c.night_end_h
+        else:
+            night = c.night_start_h <= h < c.night_end_h
+        return c.night_value if night else c.day_value
+
+
+@THRESHOLDS.register("schedule")
+class ScheduleThreshold(_HourOfDay):
+    """A user schedule: C(t) piecewise constant from each listed hour to the next."""
+
+    def __init__(self, cfg: ChargingSection, start: datetime):
+        super().__init__(start)
+        self.hours = [h for h, _ in cfg.schedule]
+        self.values = [c for _, c in cfg.schedule]
+
+    def value(self, now_s: float) -> float:
+        return self.values[bisect.bisect_right(self.hours, self.hour(now_s)) - 1]
+
+
+def available_chargers(chargers: Chargers, alpha: float) -> np.ndarray:
+    """The alpha rule: a station is available if free posts > alpha × cars driving there."""
+    free = chargers.posts - chargers.occupancy
+    return free > alpha * chargers.driving_to
+
+
+@CHARGER_CHOICES.register("closest_available")
+class ClosestAvailableCharger:
+    """Each car goes to the nearest available station."""
+
+    def __init__(self, cfg: ChargingSection):
+        pass
+
+    def choose(self, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
+               available: np.ndarray) -> np.ndarray:
+        """Station index per car, or -1 when none is acceptable."""
+        ok = np.flatnonzero(available)
+        if ok.size == 0:
+            return np.full(len(lat), -1)
+        tree = cKDTree(chargers.xy[ok])
+        _, idx = tree.query(to_local_xy_mi(lat, lon, chargers.lat_ref), k=1, p=chargers.p)
+        return ok[np.asarray(idx).reshape(-1)]
+
+
+@CHARGER_CHOICES.register("power_of_d")
+class PowerOfDCharger:
+    """Among the ``charger_d`` nearest stations, the available one with most free posts.
+
+    Ties go to the nearer station; if none of the d is available the car is not sent.
+    """
+
+    def __init__(self, cfg: ChargingSection):
+        self.d = cfg.charger_d
+
+    def choose(self, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
+               available: np.ndarray) -> np.ndarray:
+        idx, _ = chargers.nearest(lat, lon, k=self.d)
+        free = (chargers.posts - chargers.occupancy)[idx].astype(float)
+        score = np.where(available[idx], free, -np.inf)
+        best = np.argmax(score, axis=1)
+        choice = idx[np.arange(len(idx)), best]
+        return np.where(np.isfinite(score[np.arange(len(idx)), best]), choice, -1)

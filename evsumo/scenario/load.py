@@ -1,0 +1,187 @@
+"""Loading, overriding, validating and writing scenarios (TOML)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+import typing
+from datetime import datetime
+from pathlib import Path
+
+import tomli_w
+
+from evsumo.errors import EvsumoError
+from evsumo.scenario.model import SECTIONS, Scenario
+
+
+def _coerce(where: str, hint, value):
+    """Convert a TOML value to the field's annotated type, or raise naming the key."""
+    origin = typing.get_origin(hint)
+    try:
+        if hint is bool:
+            if not isinstance(value, bool):
+                raise TypeError("expected true or false")
+            return value
+        if hint is int:
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise TypeError("expected an integer")
+            return int(value)
+        if hint is float:
+            if isinstance(value, bool):
+                raise TypeError("expected a number")
+            return float(value)
+        if hint is str:
+            if not isinstance(value, str):
+                raise TypeError("expected a string")
+            return value
+        if hint is datetime:
+            if isinstance(value, datetime):
+                return value.replace(tzinfo=None)
+            return datetime.fromisoformat(str(value))
+        if origin is tuple:
+            if not isinstance(value, (list, tuple)):
+                raise TypeError("expected a list")
+            args = typing.get_args(hint)
+            if len(args) == 2 and args[1] is Ellipsis:
+                return tuple(_coerce(where, args[0], v) for v in value)
+            if len(value) != len(args):
+                raise TypeError(f"expected {len(args)} values")
+            return tuple(_coerce(where, a, v) for a, v in zip(args, value, strict=True))
+    except (TypeError, ValueError) as exc:
+        raise EvsumoError(f"scenario key {where}: {exc} (got {value!r})") from None
+    raise EvsumoError(f"scenario key {where}: unsupported type {hint}")
+
+
+def _build(cls, data: dict, prefix: str):
+    """Instantiate a section dataclass from a dict, rejecting unknown keys and bad values."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        name = f"{prefix}{unknown[0]}"
+        raise EvsumoError(f"unknown scenario key {name} (known in this section: "
+                          f"{', '.join(sorted(fields))})")
+    kwargs = {}
+    for key, value in data.items():
+        where = f"{prefix}{key}"
+        if key in SECTIONS and cls is Scenario:
+            if not isinstance(value, dict):
+                raise EvsumoError(f"scenario key {where}: expected a [{key}] table")
+            kwargs[key] = _build(SECTIONS[key], value, f"{key}.")
+            continue
+        meta = fields[key].metadata
+        value = _coerce(where, hints[key], value)
+        if "choices" in meta and value not in meta["choices"]:
+            raise EvsumoError(f"scenario key {where}: {value!r} is not one of "
+                              f"{', '.join(meta['choices'])}")
+        if "check" in meta:
+            predicate, message = meta["check"]
+            if not predicate(value):
+                raise EvsumoError(f"scenario key {where}: {message} (got {value!r})")
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def _cross_checks(s: Scenario) -> None:
+    """Checks that involve several fields."""
+    if s.fleet.initial_soc_min > s.fleet.initial_soc_max:
+        raise EvsumoError("scenario key fleet.initial_soc_min: larger than fleet.initial_soc_max")
+    if s.fleet.size == 0 and not s.fleet.size_from_demand:
+        raise EvsumoError("scenario key fleet.size: must be >= 1 (or set fleet.size_from_demand)")
+    sched = s.charging.schedule
+    if not sched or sched[0][0] != 0 or any(b[0] <= a[0] for a, b in zip(sched, sched[1:])):
+        raise EvsumoError("scenario key charging.schedule: hours must start at 0 and increase")
+    if any(not (0 <= c <= 1) or not (0 <= h < 24) for h, c in sched):
+        raise EvsumoError("scenario key charging.schedule: hours in [0, 24), values in [0, 1]")
+    if s.fleet.placement == "file" and not s.fleet.placement_file:
+        raise EvsumoError("scenario key fleet.placement_file: required when placement = 'file'")
+    if s.chargers.placement == "file" and not s.chargers.file:
+        raise EvsumoError("scenario key chargers.file: required when placement = 'file'")
+    if s.demand.source == "file" and not s.demand.file:
+        raise EvsumoError("scenario key demand.file: required when source = 'file'")
+    if s.demand.source in ("tlc", "tlc_synth") and not (s.demand.file or s.demand.files):
+        raise EvsumoError(f"scenario key demand.file: required when source = "
+                          f"'{s.demand.source}'")
+
+
+def _parse_override(text: str) -> tuple[list[str], object]:
+    """``section.key=value`` with a TOML value (bare words are taken as strings)."""
+    if "=" not in text:
+        raise EvsumoError(f"override {text!r}: expected KEY=VALUE, e.g. fleet.size=100")
+    key, raw = text.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key.strip().split("."), value
+
+
+def scenario_from_dict(data: dict, overrides: typing.Iterable[str] = (),
+                       base_dir: Path = Path("."), data_dir: Path | None = None) -> Scenario:
+    """Build a validated :class:`Scenario` from a dict plus ``KEY=VALUE`` overrides."""
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    for text in overrides:
+        path, value = _parse_override(text)
+        target = data
+        for part in path[:-1]:
+            target = target.setdefault(part, {})
+            if not isinstance(target, dict):
+                raise EvsumoError(f"override {text!r}: {part} is not a section")
+        target[path[-1]] = value
+    scenario = _build(Scenario, data, "")
+    if data_dir is None and os.environ.get("EVSUMO_DATA"):
+        data_dir = Path(os.environ["EVSUMO_DATA"])
+    scenario = dataclasses.replace(scenario, base_dir=Path(base_dir), data_dir=data_dir)
+    _cross_checks(scenario)
+    return scenario
+
+
+def load_scenario(path: str | Path | None = None, overrides: typing.Iterable[str] = (),
+                  data_dir: Path | None = None) -> Scenario:
+    """Read a scenario TOML file (or the defaults when ``path`` is None) and apply overrides."""
+    if path is None:
+        return scenario_from_dict({}, overrides, Path("."), data_dir)
+    path = Path(path)
+    if not path.exists():
+        raise EvsumoError(f"scenario file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise EvsumoError(f"{path}: not valid TOML ({exc})") from None
+    data.setdefault("name", path.stem)
+    return scenario_from_dict(data, overrides, path.parent, data_dir)
+
+
+def scenario_to_dict(scenario: Scenario) -> dict:
+    """The scenario as plain TOML-ready data (internal fields left out)."""
+    out = {}
+    for f in dataclasses.fields(scenario):
+        if f.metadata.get("internal"):
+            continue
+        value = getattr(scenario, f.name)
+        if dataclasses.is_dataclass(value):
+            value = {k: (list(map(list, v)) if k == "schedule" else
+                         list(v) if isinstance(v, tuple) else v)
+                     for k, v in dataclasses.asdict(value).items()}
+        out[f.name] = value
+    return out
+
+
+def write_scenario(scenario: Scenario, path: Path) -> None:
+    """Write the resolved scenario as TOML (loads back to an equal scenario)."""
+    path.write_text(tomli_w.dumps(scenario_to_dict(scenario)))
+
+
+def fields_table() -> list[tuple[str, str, str]]:
+    """``(key, default, doc)`` for every scenario field, for docs and ``--help``."""
+    rows = []
+    for f in dataclasses.fields(Scenario):
+        if f.metadata.get("internal"):
+            continue
+        if f.name in SECTIONS:
+            for g in dataclasses.fields(SECTIONS[f.name]):
+                rows.append((f"{f.name}.{g.name}", repr(g.default), g.metadata["doc"]))
+        else:
+            rows.append((f.name, repr(f.default), f.metadata["doc"]))
+    return rows

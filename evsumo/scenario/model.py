@@ -1,0 +1,208 @@
+"""The frozen scenario: every field with its default, its documentation and its check.
+
+A scenario is a tree of frozen dataclasses. Each field carries ``metadata`` with ``doc`` (shown
+by ``evsumo scenario fields`` and in the README) and optionally ``check``, a predicate with a
+message, so loading validates everything in one place (:mod:`evsumo.scenario.load`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+
+def _f(default, doc: str, check=None, choices=None):
+    """A documented dataclass field; ``check`` is ``(predicate, message)``."""
+    meta = {"doc": doc}
+    if check is not None:
+        meta["check"] = check
+    if choices is not None:
+        meta["choices"] = tuple(choices)
+    if isinstance(default, (list, dict)):
+        raise TypeError("use tuples for sequence defaults")
+    return field(default=default, metadata=meta)
+
+
+POSITIVE = (lambda v: v > 0, "must be > 0")
+NON_NEGATIVE = (lambda v: v >= 0, "must be >= 0")
+FRACTION = (lambda v: 0 <= v <= 1, "must be in [0, 1]")
+AT_LEAST_ONE = (lambda v: v >= 1, "must be >= 1")
+HOUR = (lambda v: 0 <= v < 24, "must be an hour in [0, 24)")
+PERCENTILES = (lambda v: len(v) == 2 and 0 <= v[0] < v[1] <= 100,
+               "must be [low, high] with 0 <= low < high <= 100")
+BOUNDS = (lambda v: len(v) == 4 and v[0] < v[1] and v[2] < v[3],
+          "must be [lat_min, lat_max, lon_min, lon_max] with min < max")
+
+NYC_BOUNDS = (40.57, 40.92, -74.05, -73.75)
+MANHATTAN_BOUNDS = (40.70, 40.88, -74.02, -73.91)
+
+
+@dataclass(frozen=True)
+class FleetSection:
+    size: int = _f(200, "number of EVs; 0 with `size_from_demand = true`", NON_NEGATIVE)
+    size_from_demand: bool = _f(False, "fleet = peak number of concurrent trips of the demand")
+    battery_kwh: float = _f(51.25, "usable battery pack, kWh (Tesla Model 3 SR after 10% wear)",
+                            POSITIVE)
+    consumption_wh_per_mi: float = _f(230.0, "energy use, Wh per mile", POSITIVE)
+    charge_rate_kw: float = _f(20.0, "charging power per post, kW", POSITIVE)
+    initial_soc_min: float = _f(0.7, "initial SoC drawn uniformly from [min, max]", FRACTION)
+    initial_soc_max: float = _f(0.95, "upper end of the initial SoC draw", FRACTION)
+    placement: str = _f("pickups", "initial positions: random pickup points of the demand, "
+                        "uniform in the demand bounds, or from `placement_file`",
+                        choices=("pickups", "uniform", "file"))
+    placement_file: str = _f("", "CSV/Parquet with lat, lon columns (placement = 'file')")
+
+
+@dataclass(frozen=True)
+class ChargerSection:
+    count: int = _f(20, "number of charging stations", AT_LEAST_ONE)
+    posts: int = _f(4, "charging posts per station", AT_LEAST_ONE)
+    placement: str = _f("pickups", "sites: random pickup points within `percentile_bounds`, "
+                        "uniform in the demand bounds, or from `file`",
+                        choices=("pickups", "uniform", "file"))
+    percentile_bounds: tuple[float, float] = _f(
+        (5.0, 95.0), "latitude/longitude percentile window for pickup-based sites", PERCENTILES)
+    file: str = _f("", "CSV/Parquet with lat, lon (and optional posts) columns")
+
+
+@dataclass(frozen=True)
+class MatchingSection:
+    policy: str = _f("power_of_d", "selector: closest, closest_available, power_of_d, "
+                     "adaptive_d, or a user-registered name")
+    available: str = _f("idle_charging_waiting",
+                        "available-set filter: idle, idle_charging_waiting, "
+                        "idle_charging_waiting_driving, charging_min_time, or a registered name")
+    d: float = _f(10.0, "power-of-d: number of closest cars; fractional d = floor(d) + "
+                  "Bernoulli(d - floor(d))", AT_LEAST_ONE)
+    min_charging_min: float = _f(10.0, "charging_min_time filter: minutes charged before a "
+                                 "charging car counts as available", NON_NEGATIVE)
+    adaptive_start_d: int = _f(5, "adaptive_d: initial d", AT_LEAST_ONE)
+    adaptive_window: int = _f(1000, "adaptive_d: arrivals per adjustment window", AT_LEAST_ONE)
+    adaptive_threshold: float = _f(0.05, "adaptive_d: +1 when the window-average share of idle "
+                                   "high-SoC cars exceeds this and trips were dropped", FRACTION)
+    adaptive_high_soc: float = _f(0.8, "adaptive_d: SoC at or above which an idle car counts "
+                                  "as high-SoC", FRACTION)
+    adaptive_max_d: int = _f(50, "adaptive_d: upper limit of d", AT_LEAST_ONE)
+    reserve: str = _f("nearest_charger", "energy kept after drop-off: enough to reach the "
+                      "charger nearest the drop-off, or none", choices=("nearest_charger", "none"))
+    min_soc: float = _f(0.0, "SoC that must remain after the trip and the reserve", FRACTION)
+
+
+@dataclass(frozen=True)
+class ChargingSection:
+    threshold: str = _f("always", "C(t): always (constant `always_value`), night (day/night "
+                        "values), schedule (piecewise by hour), or a registered name")
+    always_value: float = _f(0.95, "C(t) for threshold = 'always'", FRACTION)
+    day_value: float = _f(0.4, "C(t) by day for threshold = 'night'", FRACTION)
+    night_value: float = _f(0.95, "C(t) at night for threshold = 'night'", FRACTION)
+    night_start_h: float = _f(23.0, "night starts (hour of day, inclusive)", HOUR)
+    night_end_h: float = _f(6.0, "night ends (hour of day, exclusive)", HOUR)
+    schedule: tuple[tuple[float, float], ...] = _f(
+        ((0.0, 0.95),), "threshold = 'schedule': [[hour, C], ...] piecewise constant from each "
+        "hour until the next; the first hour must be 0")
+    alpha: float = _f(1.0, "charger availability: free posts > alpha × cars driving there",
+                      FRACTION)
+    charger_choice: str = _f("closest_available", "closest_available, power_of_d, or a "
+                             "registered name")
+    charger_d: int = _f(3, "power_of_d charger choice: chargers considered", AT_LEAST_ONE)
+    interruption: bool = _f(True, "a dispatched car may leave a charger queue, a charge or a "
+                            "drive to a charger (off: only idle cars are dispatched)")
+    target_soc: float = _f(1.0, "charge up to this SoC unless interrupted", FRACTION)
+
+
+@dataclass(frozen=True)
+class TravelSection:
+    model: str = _f("teleport", "teleport (the paper's model) or sumo (libsumo co-simulation)",
+                    choices=("teleport", "sumo"))
+    distance: str = _f("haversine", "teleport distance: haversine or manhattan",
+                       choices=("haversine", "manhattan"))
+    correction_factor: float = _f(1.35, "road miles per straight-line mile", POSITIVE)
+    speed_mph: float = _f(11.21, "average speed (TLC 2024 taxis: 11.21 mph)", POSITIVE)
+    calibration: str = _f("", "file from `evsumo data calibrate`; sets correction_factor and "
+                          "speed_mph")
+
+
+@dataclass(frozen=True)
+class SumoSection:
+    net: str = _f("manhattan", "network name under networks/ or a .net.xml(.gz) path")
+    mode: str = _f("meso", "SUMO model: meso (mesoscopic) or micro", choices=("meso", "micro"))
+    step_s: float = _f(5.0, "SUMO step length, s (micro: use 1)", POSITIVE)
+    routing: str = _f("astar", "routing algorithm", choices=("astar", "dijkstra", "CH"))
+    snap_max_m: float = _f(200.0, "points farther than this from a road are dropped", POSITIVE)
+    gui: bool = _f(False, "run sumo-gui (needs a display)")
+    outputs: tuple[str, ...] = _f((), "SUMO outputs to write into the run folder, e.g. "
+                                  "[\"tripinfo\", \"fcd\"]")
+    background_file: str = _f("", "route/trip file of background (non-fleet) traffic")
+    background_rate_per_h: float = _f(0.0, "random background trips per hour", NON_NEGATIVE)
+    extra_args: tuple[str, ...] = _f((), "extra sumo command-line arguments")
+
+
+@dataclass(frozen=True)
+class DemandSection:
+    source: str = _f("synthetic", "synthetic (paper §4.1.1 Poisson), file (trip table), "
+                     "tlc (TLC trip records), tlc_synth (TLC-calibrated synthetic)",
+                     choices=("synthetic", "file", "tlc", "tlc_synth"))
+    rate_per_min: float = _f(10.0, "synthetic: Poisson arrivals per minute", POSITIVE)
+    bounds: tuple[float, float, float, float] = _f(
+        MANHATTAN_BOUNDS, "synthetic: [lat_min, lat_max, lon_min, lon_max]", BOUNDS)
+    file: str = _f("", "file: trip table path (CSV/Parquet); tlc/tlc_synth: TLC file(s), "
+                   "relative paths resolved against the data folder")
+    files: tuple[str, ...] = _f((), "tlc: several TLC files")
+    trips_per_day: float = _f(75000.0, "tlc_synth: target daily volume", POSITIVE)
+    manhattan_only: bool = _f(False, "tlc/tlc_synth: keep trips with both ends in Manhattan")
+    lat_percentiles: tuple[float, float] = _f((0.0, 100.0), "tlc: latitude percentile window",
+                                              PERCENTILES)
+    lon_percentiles: tuple[float, float] = _f((0.0, 100.0), "tlc: longitude percentile window",
+                                              PERCENTILES)
+    zones: str = _f("", "taxi-zone GeoJSON/shapefile (default: the data folder's)")
+
+
+@dataclass(frozen=True)
+class OutputSection:
+    dir: str = _f("runs", "parent folder of run folders")
+    timeseries_step_s: float = _f(60.0, "fleet time-series resolution, s", POSITIVE)
+    plots: bool = _f(True, "write PNG plots")
+    progress: bool = _f(True, "show a progress bar over simulated time")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = _f("scenario", "scenario name (used for the run folder)")
+    start: datetime = _f(datetime(2024, 5, 1), "start, local New York time (ISO 8601)")
+    duration_h: float = _f(4.0, "simulated hours of arrivals", POSITIVE)
+    seed: int = _f(1, "seed of every random draw (demand, placement, fractional d, SUMO)",
+                   NON_NEGATIVE)
+    fleet: FleetSection = field(default_factory=FleetSection)
+    chargers: ChargerSection = field(default_factory=ChargerSection)
+    matching: MatchingSection = field(default_factory=MatchingSection)
+    charging: ChargingSection = field(default_factory=ChargingSection)
+    travel: TravelSection = field(default_factory=TravelSection)
+    sumo: SumoSection = field(default_factory=SumoSection)
+    demand: DemandSection = field(default_factory=DemandSection)
+    output: OutputSection = field(default_factory=OutputSection)
+    base_dir: Path = field(default=Path("."), metadata={"doc": "folder relative paths are "
+                           "resolved against (the scenario file's folder)", "internal": True})
+    data_dir: Path | None = field(default=None, metadata={"doc": "the real-data folder "
+                                  "(EVSUMO_DATA)", "internal": True})
+
+    @property
+    def duration_s(self) -> float:
+        """Simulated seconds of arrivals."""
+        return self.duration_h * 3600.0
+
+    def resolve(self, path: str) -> Path:
+        """A path from the scenario, relative to the scenario file (or the data folder)."""
+        p = Path(path).expanduser()
+        if p.is_absolute():
+            return p
+        if (self.base_dir / p).exists() or self.data_dir is None:
+            return self.base_dir / p
+        return self.data_dir / p
+
+
+SECTIONS = {
+    "fleet": FleetSection, "chargers": ChargerSection, "matching": MatchingSection,
+    "charging": ChargingSection, "travel": TravelSection, "sumo": SumoSection,
+    "demand": DemandSection, "output": OutputSection,
+}

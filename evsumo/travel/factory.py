@@ -1,0 +1,23 @@
+"""Build the travel model a scenario names."""
+
+from __future__ import annotations
+
+from evsumo.scenario.model import Scenario
+from evsumo.travel.base import TravelModel
+from evsumo.travel.teleport import TeleportTravel
+
+
+def teleport_from_scenario(scenario: Scenario) -> TeleportTravel:
+    """The paper's model with the scenario's distance, factor and speed."""
+    t = scenario.travel
+    return TeleportTravel(t.distance, t.correction_factor, t.speed_mph)
+
+
+def make_travel(scenario: Scenario, seed: int) -> TravelModel:
+    """Teleport, or SUMO co-simulation (which ranks with the teleport estimate)."""
+    teleport = teleport_from_scenario(scenario)
+    if scenario.travel.model == "teleport":
+        return teleport
+    from evsumo.travel.sumo import SumoTravel  # libsumo is loaded only when asked for
+
+    return SumoTravel.from_scenario(scenario, estimator=teleport, seed=seed)

@@ -1,0 +1,1 @@
+"""Road networks for SUMO: building them from OpenStreetMap and snapping points onto them."""

@@ -231,3 +231,32 @@ def test_real_2022_sample_manhattan_share(data_dir, zones):
     assert trips["dropoff_zone"].isin(manhattan).all()
     # the README: 82.5% of the 10,000 trips start and end in Manhattan zones (before cleaning)
     assert 0.75 < len(trips) / report.rows_read < 0.825
+
+
+def run_data_cli(argv: list[str]) -> int:
+    import argparse
+
+    from evsumo import cli_data
+
+    parser = argparse.ArgumentParser(prog="evsumo")
+    cli_data.register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["data", *argv])
+    return args.func(args)
+
+
+def test_cli_tlc_then_calibrate(tmp_path, data_dir, capsys):
+    sample = data_dir / "tlc" / "samples" / "yellow_tripdata_2025-02_sample5k.parquet"
+    out = tmp_path / "trips.parquet"
+    assert run_data_cli(["tlc", str(sample), "--out", str(out), "--start", "2025-02-03",
+                         "--end", "2025-02-10", "--zones", str(data_dir / "tlc" / "taxi_zones")]
+                        ) == 0
+    text = capsys.readouterr().out
+    assert "unknown zone" in text and f"wrote {len(pd.read_parquet(out)):,} trips" in text
+    assert run_data_cli(["calibrate", str(out), "--out", str(tmp_path / "cal.toml"),
+                         "--plot", str(tmp_path / "fit.png")]) == 0
+    assert "correction factor" in capsys.readouterr().out
+    assert (tmp_path / "cal.toml").exists() and (tmp_path / "fit.png").exists()
+    with pytest.raises(EvsumoError, match="ISO date"):
+        run_data_cli(["tlc", str(sample), "--out", str(out), "--start", "May 1st"])
+    with pytest.raises(EvsumoError, match="must end in"):
+        run_data_cli(["tlc", str(sample), "--out", str(tmp_path / "trips.txt")])

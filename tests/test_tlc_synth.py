@@ -141,3 +141,21 @@ def test_peak_concurrent_trips_against_brute_force():
     active = ((start[None, :] <= probes[:, None])
               & (probes[:, None] < start[None, :] + duration[None, :])).sum(axis=1)
     assert peak_concurrent_trips(trips) == active.max()
+
+
+def test_cli_synth(tmp_path, data_dir, capsys):
+    import argparse
+
+    from evsumo import cli_data
+
+    parser = argparse.ArgumentParser(prog="evsumo")
+    cli_data.register(parser.add_subparsers(dest="command", required=True))
+    out = tmp_path / "syn.parquet"
+    args = parser.parse_args([
+        "data", "synth", "--from", str(data_dir / "tlc" / "samples" / SAMPLE_2022),
+        "--trips-per-day", "2000", "--days", "2", "--out", str(out),
+        "--zones", str(data_dir / "tlc" / "taxi_zones")])
+    assert args.func(args) == 0
+    trips = pd.read_parquet(out)
+    assert abs(len(trips) - 4000) < 5 * np.sqrt(4000)
+    assert f"peak concurrent trips {peak_concurrent_trips(trips):,}" in capsys.readouterr().out

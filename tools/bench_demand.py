@@ -101,17 +101,24 @@ def stage_synth(sample: str, zones_path: str | None) -> dict:
 
 
 def run_stage(name: str, *args: str) -> dict:
-    """Run one stage in a fresh interpreter; add its peak RSS in MB."""
-    code = ("import json, resource, sys; sys.path.insert(0, %r); import tools.bench_demand as b; "
-            "r = b.stage_%s(*sys.argv[1:]); "
-            "r['max_rss_mb'] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024; "
-            "print(json.dumps(r))") % (str(Path(__file__).resolve().parents[1]), name)
-    out = subprocess.run([sys.executable, "-c", code, *args], check=True, capture_output=True,
-                         text=True)
+    """Run one stage in a fresh interpreter (this script with ``--stage``), return its
+    figures with its peak RSS in MB."""
+    out = subprocess.run([sys.executable, __file__, "--stage", name, *args], check=True,
+                         capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _stage_main(name: str, args: list[str]) -> int:
+    stage = {"load": stage_load, "synth": stage_synth}[name]
+    figures = stage(args[0], args[1] if len(args) > 1 else None)
+    figures["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps(figures))
+    return 0
+
+
 def main() -> int:
+    if sys.argv[1:2] == ["--stage"]:
+        return _stage_main(sys.argv[2], sys.argv[3:])
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", type=int, default=3_500_000)
     parser.add_argument("--file", type=Path, help="month file to write/reuse (default: temp)")
@@ -138,7 +145,6 @@ def main() -> int:
           f"{synth['generate_s']:.2f} s ({synth['trips']:,} trips), peak concurrent "
           f"{synth['peak_concurrent']:,} in {synth['peak_s']:.2f} s, "
           f"peak RSS {synth['max_rss_mb']:,.0f} MB")
-    print(f"this process: peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:,.0f} MB")
     return 0
 
 

@@ -470,3 +470,30 @@ def grid_network(out: Path, number: int = 6, length: float = 200.0, lat: float =
              f'origBoundary="{lon:.6f},{lat:.6f},{lon:.6f},{lat:.6f}" projParameter="{proj}"/>')
     out.write_text(text.replace(location, fixed))
     return out
+
+
+def resolve_net(name_or_path: str, data_dir: Path | None = None,
+                root: Path | None = None) -> Path:
+    """The ``.net.xml(.gz)`` a scenario names: a file path, or a region built (now if needed)."""
+    if name_or_path.endswith((".net.xml", ".net.xml.gz")) or Path(name_or_path).is_file():
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise EvsumoError(f"SUMO network file not found: {path}")
+        return path
+    root = root or networks_dir()
+    built = net_path(name_or_path, root)
+    if not (root / name_or_path / RECIPE_FILE).exists() and not built.exists():
+        known = sorted(p.parent.name for p in root.glob(f"*/{RECIPE_FILE}"))
+        raise EvsumoError(f"unknown network {name_or_path!r}: no recipe in {root / name_or_path} "
+                          f"(known: {', '.join(known) or 'none'}); build one with "
+                          f"`evsumo net build {name_or_path} --osm FILE` or give a .net.xml path")
+    try:
+        result = build_network(name_or_path, root=root, data_dir=data_dir)
+    except EvsumoError as exc:
+        if built.exists():  # the source is gone but an earlier build is there: use it
+            print(f"note: using the existing {built} ({exc})")
+            return built
+        raise EvsumoError(f"network {name_or_path!r} is not built and cannot be: {exc}") from exc
+    if not result.cached:
+        print(result.summary())
+    return result.net

@@ -1,0 +1,460 @@
+"""SUMO co-simulation: fleet cars drive in Eclipse SUMO (libsumo), the controller stays in SimPy.
+
+A car exists in SUMO only while it drives (pickup, trip, drive to a charger): it is inserted at
+its road position with a route from ``simulation.findRoute`` and leaves SUMO on arrival. Idle,
+queued and charging cars are held by this model at their road positions (edge, pos), keyed by
+car id. A SimPy process steps SUMO on the step grid while fleet (or background) vehicles drive
+and pauses otherwise; an arrival found after a step fires the ``leg.done`` event the car
+process waits on. Distances come from the driven route (meso's ``getDistance`` counts each edge
+twice, see DESIGN), durations from the SimPy/SUMO clock. Teleports, vanished vehicles,
+unroutable legs and SUMO errors are counted and turned into failed :class:`LegResult` s —
+never a hang, never a crash of the run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import math
+import os
+import shutil
+import tempfile
+import time
+import warnings
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import simpy
+
+from evsumo.errors import EvsumoError
+from evsumo.network.build import resolve_net, sumo_binary
+from evsumo.network.snap import RoadIndex, SnapReport
+from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
+from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
+from evsumo.travel.teleport import TeleportTravel
+
+FLEET_TYPE = "evsumo_fleet"
+METERS_PER_MILE = 1609.344
+#: SUMO outputs a scenario may pass through: name -> (option, file in the run folder).
+OUTPUTS = {
+    "tripinfo": ("--tripinfo-output", "sumo_tripinfo.xml"),
+    "fcd": ("--fcd-output", "sumo_fcd.xml"),
+    "summary": ("--summary-output", "sumo_summary.xml"),
+    "vehroute": ("--vehroute-output", "sumo_vehroutes.xml"),
+    "statistics": ("--statistic-output", "sumo_statistics.xml"),
+}
+_EDGEDATA_FILE = "sumo_edgedata.xml"
+_MIN_LEG_M = 1.0  # same-edge legs shorter than this complete at once, without SUMO
+
+
+def _import_libsumo():
+    """libsumo without its pyarrow-version banner on stdout."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        import libsumo
+    return libsumo
+
+
+class SumoTravel(TravelModel):
+    """Travel model whose drives are simulated by SUMO; ``estimate`` is the teleport model's."""
+
+    name = "sumo"
+
+    def __init__(self, net_file: Path, estimator: TeleportTravel, *, mode: str = "meso",
+                 step_s: float = 5.0, routing: str = "astar", snap_max_m: float = 200.0,
+                 gui: bool = False, outputs: tuple[str, ...] = (),
+                 background: BackgroundTraffic | None = None,
+                 extra_args: tuple[str, ...] = (), seed: int = 0):
+        if mode not in ("meso", "micro"):
+            raise EvsumoError(f"sumo.mode must be 'meso' or 'micro', got {mode!r}")
+        if unknown := [o for o in outputs if o not in OUTPUTS]:
+            raise EvsumoError(f"unknown SUMO output(s) {unknown}; choose from {sorted(OUTPUTS)}")
+        if gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise EvsumoError("sumo.gui needs a display, but DISPLAY is not set; "
+                              "run headless (gui = false) or from a desktop session")
+        import sumolib
+
+        self.net_file = Path(net_file)
+        self.estimator = estimator
+        self.mode, self.step_s, self.routing = mode, float(step_s), routing
+        self.snap_max_m, self.gui, self.outputs = float(snap_max_m), gui, tuple(outputs)
+        self.background = background or BackgroundTraffic()
+        self.extra_args, self.seed = tuple(extra_args), int(seed)
+        net = sumolib.net.readNet(str(self.net_file), withInternal=False, withPrograms=False)
+        self.roads = RoadIndex(net)
+        self._successors = {e.getID(): tuple(t.getID() for t in e.getOutgoing())
+                            for e in net.getEdges() if e.getFunction() == ""}
+        self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
+        self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
+        self._driving: dict[str, Leg] = {}  # SUMO vehicle id -> leg
+        self._snap_reports: list[SnapReport] = []
+        self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
+        self._counters = {"sumo_legs": 0, "sumo_steps": 0, "sumo_teleports": 0,
+                          "sumo_fleet_teleports": 0, "unroutable_legs": 0,
+                          "vanished_vehicles": 0, "sumo_errors": 0, "far_points": 0}
+        self._wall = {"sumo_step_s_wall": 0.0, "routing_s_wall": 0.0}
+        self._legs = 0
+        self._sumo = None
+        self._errors: tuple = ()
+        self._dead = ""
+        self._closed = False
+        self.env: simpy.Environment | None = None
+        self._wake: simpy.Event | None = None
+        self._run_dir: Path | None = None
+        self._work_dir: Path | None = None
+        self._begin = self._sumo_t = 0.0
+
+    @classmethod
+    def from_scenario(cls, scenario, estimator: TeleportTravel, seed: int) -> SumoTravel:
+        """Build from ``scenario.sumo`` (network resolved, and built if needed)."""
+        s = scenario.sumo
+        is_file = s.net.endswith((".net.xml", ".net.xml.gz"))
+        name = str(scenario.resolve(s.net)) if is_file else s.net
+        net = resolve_net(name, scenario.data_dir)
+        bg_file = scenario.resolve(s.background_file) if s.background_file else None
+        background = BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)
+        return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
+                   snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs, background=background,
+                   extra_args=s.extra_args, seed=seed)
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def sumo_args(self, out_dir: Path) -> list[str]:
+        """The SUMO command line (options from ``extra_args`` win over ours)."""
+        ours: dict[str, str | None] = {
+            "--net-file": str(self.net_file),
+            "--step-length": f"{self.step_s:g}",
+            "--begin": f"{self._begin:g}",
+            "--routing-algorithm": self.routing,
+            "--seed": str(self.seed),
+            "--no-step-log": "true",
+            "--ignore-route-errors": "true",
+            "--log": str(out_dir / "sumo_log.txt"),
+            "--additional-files": str(self._edgedata_additional(out_dir)),
+        }
+        if self.mode == "meso":
+            ours["--mesosim"] = "true"
+            ours["--meso-junction-control"] = "true"  # DESIGN: needed for NYC-like speeds
+        for name in self.outputs:
+            option, filename = OUTPUTS[name]
+            ours[option] = str(out_dir / filename)
+        if self.gui:
+            ours["--start"] = ours["--quit-on-end"] = "true"
+        given = {a.split("=")[0] for a in self.extra_args if a.startswith("-")}
+        args = [sumo_binary("sumo-gui" if self.gui else "sumo")]
+        for option, value in ours.items():
+            if option not in given:
+                args += [option, value]
+        return args + self.background.sumo_args() + list(self.extra_args)
+
+    def _edgedata_additional(self, out_dir: Path) -> Path:
+        path = self._work_dir / "evsumo_edgedata.add.xml"
+        path.write_text(f'<additional>\n    <edgeData id="evsumo_hourly" period="3600" '
+                        f'file="{out_dir / _EDGEDATA_FILE}" excludeEmpty="true"/>\n'
+                        f'</additional>\n')
+        return path
+
+    def start(self, env: simpy.Environment, run_dir=None) -> None:
+        """Start SUMO headless (or sumo-gui) and the SimPy process that steps it."""
+        self.env = env
+        self._run_dir = Path(run_dir) if run_dir is not None else None
+        self._work_dir = Path(tempfile.mkdtemp(prefix="evsumo-sumo-"))
+        out_dir = self._run_dir or self._work_dir
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self._begin = self._sumo_t = math.floor(env.now / self.step_s) * self.step_s
+        if self.gui:
+            import traci as sumo
+
+            self._errors = (sumo.TraCIException, sumo.FatalTraCIError)
+        else:
+            sumo = _import_libsumo()
+            self._errors = (sumo.TraCIException, sumo.FatalTraCIError)
+        try:
+            sumo.start(self.sumo_args(out_dir))
+        except Exception as exc:  # libsumo raises its own types, traci may raise OSError too
+            raise EvsumoError(f"SUMO did not start on {self.net_file}: {exc}; "
+                              f"see {out_dir / 'sumo_log.txt'}") from exc
+        self._sumo = sumo
+        sumo.vehicletype.copy("DEFAULT_VEHTYPE", FLEET_TYPE)
+        sumo.vehicletype.copy("DEFAULT_VEHTYPE", BACKGROUND_TYPE)
+        self.background.bind(self.roads.edge_ids, self.roads.edge_length)
+        env.process(self._stepper())
+
+    def close(self) -> None:
+        """Close SUMO and write ``sumo_speed_by_hour.csv`` (and the SUMO outputs) to the run."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._sumo is not None:
+            with contextlib.suppress(*self._errors):
+                self._sumo.close()
+        if self._run_dir is not None and self._sumo is not None:
+            self._write_speed_by_hour(self._run_dir)
+        if self._work_dir is not None:
+            shutil.rmtree(self._work_dir, ignore_errors=True)
+
+    # ------------------------------------------------------------------ interface
+
+    def estimate(self, lat0, lon0, lat1, lon1) -> tuple[np.ndarray, np.ndarray]:
+        return self.estimator.estimate(lat0, lon0, lat1, lon1)
+
+    def snap(self, lat, lon) -> SnapResult:
+        """Points onto the nearest drivable lane; remembers each point's edge and position."""
+        snapped = self.roads.snap(lat, lon, self.snap_max_m)
+        self._snap_reports.append(snapped.report)
+        res = snapped.result
+        ok = res.ok.ravel()
+        edges = self.roads.edge_ids[np.where(ok, snapped.edge.ravel(), 0)]
+        for la, lo, e, p in zip(res.lat.ravel()[ok].tolist(), res.lon.ravel()[ok].tolist(),
+                                edges[ok].tolist(), snapped.pos.ravel()[ok].tolist(),
+                                strict=True):
+            self._snapped[(la, lo)] = (e, p)
+        return res
+
+    def place(self, car: int, lat: float, lon: float) -> None:
+        self._pos[car] = self._road_of(lat, lon)
+
+    def road_position(self, car: int) -> tuple[str, float]:
+        """The (edge, pos) where a car that is not driving stands."""
+        return self._pos[car]
+
+    def drive(self, car: int, kind: str, origin: tuple[float, float],
+              dest: tuple[float, float]) -> Leg:
+        """Insert the car into SUMO on a route to ``dest``; ``leg.done`` fires on arrival."""
+        env = self.env
+        self._advance_to(env.now)
+        est_mi, est_s = self.estimator.estimate(origin[0], origin[1], dest[0], dest[1])
+        leg = Leg(car, kind, env.now, origin, dest, float(est_mi), float(est_s), env.event())
+        o_edge, o_pos = self._pos.get(car) or self._road_of(*origin)
+        d_edge, d_pos = self._road_of(*dest)
+        leg.extra.update(origin_road=(o_edge, o_pos), dest_road=(d_edge, d_pos))
+        if self._dead:
+            return self._fail_now(leg, "sumo_error")
+        if o_edge == d_edge and 0.0 <= d_pos - o_pos < _MIN_LEG_M:
+            self._pos[car] = (d_edge, d_pos)
+            self._finish(leg, LegResult((d_pos - o_pos) / METERS_PER_MILE, 0.0, *dest))
+            return leg
+        t0 = time.perf_counter()
+        try:
+            edges = self._route(o_edge, o_pos, d_edge, d_pos)
+        except self._errors:
+            edges = ()
+        self._wall["routing_s_wall"] += time.perf_counter() - t0
+        if not edges:
+            self._counters["unroutable_legs"] += 1
+            return self._fail_now(leg, "unroutable")
+        self._legs += 1
+        vid = f"f{car}.{self._legs}"
+        try:
+            self._sumo.route.add(vid, edges)
+            self._sumo.vehicle.add(vid, vid, typeID=FLEET_TYPE, depart="now", departLane="best",
+                                   departPos=f"{o_pos:.2f}", departSpeed="0",
+                                   arrivalPos=f"{d_pos:.2f}")
+        except self._errors as exc:
+            self._counters["sumo_errors"] += 1
+            warnings.warn(f"SUMO refused car {car}'s {kind} leg: {exc}", stacklevel=2)
+            return self._fail_now(leg, "sumo_error")
+        self._counters["sumo_legs"] += 1
+        leg.extra.update(vid=vid, edges=edges, teleports=0)
+        self._driving[vid] = leg
+        if self._wake is not None and not self._wake.triggered:
+            self._wake.succeed()
+        return leg
+
+    def interrupt(self, leg: Leg) -> LegResult:
+        """Take the car out of SUMO where it is now; it will be routed from that edge."""
+        now = self.env.now
+        vid = leg.extra.get("vid")
+        if vid is None or self._driving.pop(vid, None) is None:
+            if "result" in leg.extra:  # it ended this instant; its event is not processed yet
+                return leg.extra["result"]
+            edge, pos = self._pos[leg.car]
+            return LegResult(0.0, now - leg.start_s, *self.roads.latlon_at(edge, pos))
+        o_edge, o_pos = leg.extra["origin_road"]
+        try:
+            edge, pos, metres = self._where(vid, leg)
+            self._sumo.vehicle.remove(vid)
+        except self._errors:
+            self._counters["vanished_vehicles"] += 1
+            edge, pos, metres = o_edge, o_pos, 0.0
+        self._pos[leg.car] = (edge, pos)
+        lat, lon = self.roads.latlon_at(edge, pos)
+        return LegResult(max(metres, 0.0) / METERS_PER_MILE, now - leg.start_s, lat, lon)
+
+    def stats(self) -> dict:
+        dropped = sum(r.dropped for r in self._snap_reports)
+        return {**self._counters,
+                **{k: round(v, 3) for k, v in self._wall.items()},
+                "snap_points": sum(r.points for r in self._snap_reports),
+                "snap_dropped": dropped,
+                "background_inserted": self.background.inserted,
+                "sumo_dead": self._dead}
+
+    # ------------------------------------------------------------------ internals
+
+    def _road_of(self, lat: float, lon: float) -> tuple[str, float]:
+        """(edge, pos) of a snapped point, snapping it now if it was not."""
+        road = self._snapped.get((float(lat), float(lon)))
+        if road is not None:
+            return road
+        snapped = self.roads.snap([lat], [lon], math.inf)
+        if snapped.result.offset_m[0] > self.snap_max_m:
+            self._counters["far_points"] += 1
+        return str(self.roads.edge_ids[snapped.edge[0]]), float(snapped.pos[0])
+
+    def _route(self, o_edge: str, o_pos: float, d_edge: str, d_pos: float) -> tuple[str, ...]:
+        """Edges from (o_edge, o_pos) to (d_edge, d_pos); empty when unroutable."""
+        find = self._sumo.simulation.findRoute
+        if o_edge != d_edge:
+            return tuple(find(o_edge, d_edge, FLEET_TYPE).edges)
+        if d_pos >= o_pos:
+            return (o_edge,)
+        best: tuple[float, tuple[str, ...]] = (math.inf, ())
+        for nxt in self._successors.get(o_edge, ()):  # target behind: go round the block
+            r = find(nxt, d_edge, FLEET_TYPE)
+            if r.edges and r.travelTime < best[0]:
+                best = (r.travelTime, (o_edge, *r.edges))
+        return best[1]
+
+    def _fail_now(self, leg: Leg, reason: str) -> Leg:
+        self._finish(leg, LegResult(0.0, 0.0, leg.origin[0], leg.origin[1], reason))
+        return leg
+
+    @staticmethod
+    def _finish(leg: Leg, result: LegResult) -> None:
+        leg.extra["result"] = result
+        leg.done.succeed(result)
+
+    def _where(self, vid: str, leg: Leg) -> tuple[str, float, float]:
+        """Edge, position and metres driven of a fleet vehicle in SUMO now."""
+        v = self._sumo.vehicle
+        edges = leg.extra["edges"]
+        o_edge, o_pos = leg.extra["origin_road"]
+        road = v.getRoadID(vid)
+        if road == "":  # added but not inserted yet
+            return o_edge, o_pos, 0.0
+        index = v.getRouteIndex(vid)
+        if road.startswith(":"):  # micro, crossing a junction: stand at the next edge's start
+            edge, pos = edges[min(index + 1, len(edges) - 1)], 0.0
+        else:
+            edge, pos = road, v.getLanePosition(vid)
+        if self.mode == "micro":
+            metres = v.getDistance(vid)
+        else:  # meso's getDistance counts completed edges twice
+            before = sum(self._length(e) for e in edges[:index])
+            metres = before + pos - o_pos
+        length = self._length(edge)
+        return edge, float(min(max(pos, 0.1), max(length - 0.1, 0.1))), float(metres)
+
+    def _length(self, edge: str) -> float:
+        return float(self.roads.edge_length[self.roads.edge_index(edge)])
+
+    def _stepper(self):
+        """SimPy process: step SUMO while vehicles drive, pause when none do."""
+        env = self.env
+        while not self._dead:
+            if not self._driving and not self.background.active:
+                self._wake = env.event()
+                yield self._wake
+                self._wake = None
+            next_t = self._sumo_t + self.step_s
+            if next_t > env.now:
+                yield env.timeout(next_t - env.now)
+            self._advance_to(env.now)
+
+    def _advance_to(self, now: float) -> None:
+        """Step SUMO to the last step boundary at or before ``now``, handling arrivals."""
+        target = self._begin + math.floor((now - self._begin) / self.step_s + 1e-9) * self.step_s
+        if self._dead or target <= self._sumo_t:
+            return
+        if not self._driving and not self.background.active:
+            self._step(target)  # nothing of ours drives: jump in one call
+            return
+        while self._sumo_t < target and not self._dead:
+            self.background.step(self._sumo, self.step_s, self._errors)
+            self._step(self._sumo_t + self.step_s)
+            self._collect()
+
+    def _step(self, target: float) -> None:
+        t0 = time.perf_counter()
+        try:
+            self._sumo.simulationStep(target)
+        except self._errors as exc:
+            self._die(f"SUMO failed at t={self._sumo_t:g} s: {exc}")
+            return
+        finally:
+            self._wall["sumo_step_s_wall"] += time.perf_counter() - t0
+        self._sumo_t = self._sumo.simulation.getTime()
+        self._counters["sumo_steps"] += 1
+
+    def _collect(self) -> None:
+        """After one step: fire arrivals, count teleports, detect vanished fleet vehicles."""
+        sim = self._sumo.simulation
+        for vid in sim.getStartingTeleportIDList():
+            self._counters["sumo_teleports"] += 1
+            if vid in self._driving:
+                self._counters["sumo_fleet_teleports"] += 1
+                self._driving[vid].extra["teleports"] += 1
+        for vid in sim.getArrivedIDList():
+            leg = self._driving.pop(vid, None)
+            if leg is not None:
+                self._arrived(leg)
+        if self._driving:
+            live = set(self._sumo.vehicle.getIDList())
+            live.update(sim.getPendingVehicles())
+            for vid in [v for v in self._driving if v not in live]:
+                leg = self._driving.pop(vid)
+                self._counters["vanished_vehicles"] += 1
+                o_edge, o_pos = leg.extra["origin_road"]
+                self._pos[leg.car] = (o_edge, o_pos)
+                self._finish(leg, LegResult(0.0, self.env.now - leg.start_s, leg.origin[0],
+                                            leg.origin[1], "vanished"))
+
+    def _arrived(self, leg: Leg) -> None:
+        edges = leg.extra["edges"]
+        o_pos = leg.extra["origin_road"][1]
+        d_edge, d_pos = leg.extra["dest_road"]
+        metres = sum(self._length(e) for e in edges) - o_pos - self._length(edges[-1]) + d_pos
+        duration = self.env.now - leg.start_s
+        self._pos[leg.car] = (d_edge, d_pos)
+        hour = self._hourly.setdefault(int(self.env.now // 3600), [0, 0.0, 0.0])
+        hour[0] += 1
+        hour[1] += metres
+        hour[2] += duration
+        self._finish(leg, LegResult(metres / METERS_PER_MILE, duration, leg.dest[0], leg.dest[1]))
+
+    def _die(self, reason: str) -> None:
+        """SUMO is unusable: fail every driving leg now; later legs fail at once."""
+        self._dead = reason
+        self._counters["sumo_errors"] += 1
+        warnings.warn(reason + " — the remaining legs fail with 'sumo_error'", stacklevel=3)
+        for leg in self._driving.values():
+            self._finish(leg, LegResult(0.0, self.env.now - leg.start_s, leg.origin[0],
+                                        leg.origin[1], "sumo_error"))
+            self._pos[leg.car] = leg.extra["origin_road"]
+        self._driving.clear()
+
+    def _write_speed_by_hour(self, run_dir: Path) -> None:
+        """Network mean speed per hour (SUMO edgeData, all vehicles) beside the fleet's legs."""
+        network: dict[int, list[float]] = {}
+        edgedata = run_dir / _EDGEDATA_FILE
+        if edgedata.exists():
+            with contextlib.suppress(ET.ParseError):
+                for interval in ET.parse(edgedata).getroot().iter("interval"):
+                    hour = int(float(interval.get("begin")) // 3600)
+                    acc = network.setdefault(hour, [0.0, 0.0])
+                    for e in interval.iter("edge"):
+                        sampled = float(e.get("sampledSeconds", 0.0))
+                        acc[0] += float(e.get("speed", 0.0)) * sampled
+                        acc[1] += sampled
+        mps_to_mph = 3600.0 / METERS_PER_MILE
+        with open(run_dir / "sumo_speed_by_hour.csv", "w", newline="") as fh:
+            out = csv.writer(fh)
+            out.writerow(["hour", "network_mean_speed_mph", "fleet_legs", "fleet_leg_speed_mph"])
+            for hour in sorted(set(network) | set(self._hourly)):
+                speed, sampled = network.get(hour, (0.0, 0.0))
+                legs, metres, seconds = self._hourly.get(hour, (0, 0.0, 0.0))
+                out.writerow([hour,
+                              f"{speed / sampled * mps_to_mph:.2f}" if sampled else "",
+                              legs, f"{metres / seconds * mps_to_mph:.2f}" if seconds else ""])

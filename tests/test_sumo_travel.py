@@ -1,0 +1,214 @@
+"""SumoTravel against real SUMO (libsumo) on netgenerate grids, driven by a small SimPy harness."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import simpy
+
+from evsumo.errors import EvsumoError
+from evsumo.network.build import grid_network
+from evsumo.travel.sumo import SumoTravel
+from evsumo.travel.sumo_background import BackgroundTraffic
+from evsumo.travel.teleport import TeleportTravel
+
+pytestmark = pytest.mark.sumo
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory) -> Path:
+    """A 6×6 grid of 200 m blocks, strongly connected."""
+    return grid_network(tmp_path_factory.mktemp("grid") / "grid.net.xml", 6, 200.0)
+
+
+@pytest.fixture(scope="module")
+def stub_grid(tmp_path_factory) -> Path:
+    """A grid with dead-end stubs and no turnarounds: the inbound stubs cannot be reached."""
+    return grid_network(tmp_path_factory.mktemp("stub") / "stub.net.xml", 4, 200.0,
+                        extra=("--no-turnarounds", "--grid.attach-length", "100"))
+
+
+class Harness:
+    """A SimPy environment with a started SumoTravel; closes SUMO at the end of the test."""
+
+    def __init__(self, net: Path, run_dir: Path, **kwargs):
+        self.env = simpy.Environment()
+        self.travel = SumoTravel(net, TeleportTravel(), **kwargs)
+        self.travel.start(self.env, run_dir)
+
+    def point(self, edge: str, pos: float) -> tuple[float, float]:
+        """A snapped point ``pos`` m along ``edge``."""
+        lat, lon = self.travel.roads.latlon_at(edge, pos)
+        s = self.travel.snap([lat], [lon])
+        assert s.ok[0]
+        return float(s.lat[0]), float(s.lon[0])
+
+    def random_points(self, n: int, seed: int = 0) -> list[tuple[float, float]]:
+        rng = np.random.default_rng(seed)
+        ids = self.travel.roads.edge_ids
+        return [self.point(ids[i], 60.0) for i in rng.integers(0, len(ids), n)]
+
+
+@pytest.fixture
+def harness(tmp_path):
+    made: list[Harness] = []
+
+    def make(net: Path, **kwargs) -> Harness:
+        made.append(Harness(net, tmp_path / f"run{len(made)}", **kwargs))
+        return made[-1]
+
+    yield make
+    for h in made:
+        h.travel.close()
+
+
+def _fleet_run(h: Harness, cars: int = 15, legs: int = 3, seed: int = 0) -> list[tuple]:
+    """Cars doing random legs one after another; returns (car, end, miles, seconds, failed)."""
+    points = h.random_points(30, seed)
+    rng = np.random.default_rng(seed)
+    out = []
+
+    def car(c):
+        here = points[c]
+        h.travel.place(c, *here)
+        for _ in range(legs):
+            yield h.env.timeout(float(rng.uniform(0, 60)))
+            dest = points[int(rng.integers(0, len(points)))]
+            r = yield h.travel.drive(c, "trip", here, dest).done
+            out.append((c, h.env.now, round(r.distance_mi, 6), r.duration_s, r.failed))
+            here = (r.lat, r.lon)
+
+    for c in range(cars):
+        h.env.process(car(c))
+    h.env.run(until=3600)
+    return out
+
+
+def test_drives_arrive_with_sane_distance_and_time(grid, harness):
+    h = harness(grid, seed=3)
+    a, b = h.point("A0A1", 20.0), h.point("A4A5", 150.0)  # straight north on column A
+    h.travel.place(0, *a)
+    leg = h.travel.drive(0, "pickup", a, b)
+    h.env.run(until=leg.done)
+    r = leg.done.value
+    assert r.failed is None and (r.lat, r.lon) == b
+    roads = h.travel.roads
+    lengths = [roads.edge_length[roads.edge_index(f"A{i}A{i + 1}")] for i in range(5)]
+    route_m = sum(lengths[:4]) - 20.0 + 150.0  # A0A1 from 20 m, A1..A4, A4A5 up to 150 m
+    assert r.distance_mi * 1609.344 == pytest.approx(route_m, abs=0.5)
+    speed_limit = 13.89  # netgenerate's default speed
+    assert route_m / speed_limit <= r.duration_s <= route_m / speed_limit * 3
+    assert r.duration_s % 5.0 == pytest.approx(0.0)  # arrivals on the 5 s meso step grid
+    assert h.travel.road_position(0) == ("A4A5", pytest.approx(150.0, abs=0.5))
+    assert h.travel.stats()["sumo_legs"] == 1
+
+
+def test_many_cars_meso_and_leg_table(grid, harness, tmp_path):
+    h = harness(grid, seed=1)
+    out = _fleet_run(h)
+    assert len(out) == 45 and all(f is None for *_, f in out)
+    assert all(d >= 0 and t >= 0 for _, _, d, t, _ in out)
+    h.travel.close()
+    csv = (tmp_path / "run0" / "sumo_speed_by_hour.csv").read_text().splitlines()
+    assert csv[0].startswith("hour,network_mean_speed_mph") and len(csv) >= 2
+
+
+def test_micro_mode(grid, harness):
+    h = harness(grid, mode="micro", step_s=1.0, seed=1)
+    out = _fleet_run(h, cars=5, legs=2)
+    assert len(out) == 10 and all(f is None for *_, f in out)
+
+
+def test_interrupted_leg_reroutes_from_its_actual_edge(grid, harness):
+    h = harness(grid, seed=2)
+    a, charger, pickup = h.point("A0A1", 10.0), h.point("F4F5", 100.0), h.point("C2D2", 50.0)
+    h.travel.place(7, *a)
+    leg = h.travel.drive(7, "to_charger", a, charger)
+    h.env.run(until=60)
+    assert not leg.done.triggered
+    r = h.travel.interrupt(leg)
+    edge, pos = h.travel.road_position(7)
+    assert edge in leg.extra["edges"] and edge != "A0A1"
+    assert 0.1 < r.distance_mi * 1609.344 < 60 * 14  # drove, but not faster than the limit
+    assert r.duration_s == 60.0
+    nxt = h.travel.drive(7, "pickup", (r.lat, r.lon), pickup)
+    assert nxt.extra["edges"][0] == edge and nxt.extra["origin_road"] == (edge, pos)
+    h.env.run(until=600)
+    assert not leg.done.triggered  # the interrupted leg never fires
+    assert nxt.done.triggered and nxt.done.value.failed is None
+
+
+def test_unroutable_target_fails_the_leg_cleanly(stub_grid, harness):
+    h = harness(stub_grid, seed=1)
+    start = h.point("A1B1", 50.0)
+    unreachable = next(e for e in h.travel.roads.edge_ids if e.startswith("left"))
+    target = h.point(unreachable, 50.0)
+    h.travel.place(0, *start)
+    leg = h.travel.drive(0, "pickup", start, target)
+    h.env.run(until=10)
+    assert leg.done.value.failed == "unroutable"
+    assert (leg.done.value.lat, leg.done.value.lon) == start
+    assert h.travel.stats()["unroutable_legs"] == 1
+    ok = h.travel.drive(0, "pickup", start, h.point("B2C2", 20.0))  # the car still works
+    h.env.run(until=600)
+    assert ok.done.value.failed is None
+
+
+def test_vanished_vehicle_is_detected(grid, harness):
+    h = harness(grid, seed=1)
+    a, b = h.point("A0A1", 10.0), h.point("E4E5", 10.0)
+    h.travel.place(0, *a)
+    leg = h.travel.drive(0, "trip", a, b)
+    h.env.run(until=30)
+    import libsumo
+
+    libsumo.vehicle.remove(leg.extra["vid"])  # SUMO drops the car behind our back
+    h.env.run(until=60)
+    assert leg.done.value.failed == "vanished"
+    assert h.travel.stats()["vanished_vehicles"] == 1
+
+
+def test_same_seed_same_results(grid, harness):
+    first = _fleet_run(harness(grid, seed=5), seed=4)
+    second = _fleet_run(harness(grid, seed=5), seed=4)
+    assert first == second
+
+
+def test_off_network_point_is_counted(grid, harness):
+    h = harness(grid)
+    lat, lon = h.travel.roads.latlon_at("A0A1", 10.0)
+    s = h.travel.snap([lat, lat + 0.1], [lon, lon])
+    assert s.ok.tolist() == [True, False]
+    assert h.travel.stats()["snap_dropped"] == 1 and h.travel.stats()["snap_points"] == 2
+
+
+def test_background_traffic_runs_beside_the_fleet(grid, harness):
+    h = harness(grid, seed=1, background=BackgroundTraffic(rate_per_h=3600.0, seed=1))
+    out = _fleet_run(h, cars=5, legs=2)
+    assert len(out) == 10 and all(f is None for *_, f in out)
+    assert h.travel.stats()["background_inserted"] > 500
+
+
+def test_gui_without_display_is_a_clear_error(grid, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(EvsumoError, match="display"):
+        SumoTravel(grid, TeleportTravel(), gui=True)
+
+
+def test_bad_settings_are_errors(grid, tmp_path):
+    with pytest.raises(EvsumoError, match="mode"):
+        SumoTravel(grid, TeleportTravel(), mode="nano")
+    with pytest.raises(EvsumoError, match="unknown SUMO output"):
+        SumoTravel(grid, TeleportTravel(), outputs=("nope",))
+    with pytest.raises(EvsumoError, match="background traffic file"):
+        BackgroundTraffic(tmp_path / "missing.rou.xml")
+
+
+def test_outputs_pass_through(grid, harness, tmp_path):
+    h = harness(grid, seed=1, outputs=("tripinfo",))
+    _fleet_run(h, cars=3, legs=1)
+    h.travel.close()
+    assert "<tripinfo " in (tmp_path / "run0" / "sumo_tripinfo.xml").read_text()

@@ -1,0 +1,127 @@
+"""Benchmark the SUMO side of evsumo: network build, then a fleet run in meso and/or micro.
+
+    PYTHONPATH=. python tools/bench_sumo.py                      # build + meso, 2 simulated h
+    PYTHONPATH=. python tools/bench_sumo.py --mode both --hours 1
+    PYTHONPATH=. python tools/bench_sumo.py --skip-build --hours 24
+
+Needs EVSUMO_DATA (osm/manhattan-drive.osm.gz; with --demand tlc_synth also the TLC sample
+the demand is calibrated on). The fleet run is the engine's ``run_scenario``: 2101 EVs, 270
+chargers of 4 posts, the paper's day/night charging threshold, demand at ``--trips-per-day``
+(default 75,000): synthetic Poisson in Manhattan below 59th St., or ``--demand tlc_synth``
+(TLC-calibrated, both ends in Manhattan). Prints simulated seconds per wall second, peak
+memory and where the wall time goes (SUMO stepping, routing, the rest).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SYNTHETIC_KEPT = 0.8  # share of synthetic points in the box that land on the network
+
+
+def bench_build(data_dir: Path) -> None:
+    """Build the Manhattan network from scratch in a scratch folder and print its figures."""
+    from evsumo.network.build import build_network
+
+    root = Path(tempfile.mkdtemp(prefix="evsumo-bench-net-"))
+    try:
+        (root / "manhattan").mkdir()
+        shutil.copy(REPO / "networks" / "manhattan" / "network.toml", root / "manhattan")
+        result = build_network("manhattan", root=root, data_dir=data_dir, force=True)
+        print(f"[build] {result.summary()}")
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def demand_overrides(demand: str, trips_per_day: float, sample: str) -> list[str]:
+    """TLC-calibrated demand, or synthetic Poisson demand in a box of Manhattan below 59th St.
+
+    About 20% of the box's trips have an end in the rivers (farther than the snapping
+    threshold from a road); the rate is raised by that share so ``trips_per_day`` remain.
+    """
+    if demand == "tlc_synth":
+        return ["demand.source=tlc_synth", f"demand.file={sample}",
+                f"demand.trips_per_day={trips_per_day}", "demand.manhattan_only=true"]
+    per_min = trips_per_day / 1440.0 / SYNTHETIC_KEPT
+    return ["demand.source=synthetic", f"demand.rate_per_min={per_min:.2f}",
+            "demand.bounds=[40.715, 40.765, -74.005, -73.965]"]
+
+
+def bench_run(mode: str, hours: float, start: str, fleet: int, demand: list[str],
+              out: Path) -> dict:
+    """One engine run in SUMO ``mode``; returns its KPIs with timing figures added."""
+    from evsumo.engine.run import run_scenario
+    from evsumo.scenario.load import load_scenario
+
+    overrides = [
+        f"start={start}", f"duration_h={hours}", "travel.model=sumo", "sumo.net=manhattan",
+        f"sumo.mode={mode}", f"sumo.step_s={5.0 if mode == 'meso' else 1.0}",
+        f"fleet.size={fleet}", "chargers.count=270", "chargers.posts=4",
+        "charging.threshold=night",  # the paper's C(t): 0.4 by day, 0.95 at night
+        *demand, "output.plots=false", "output.progress=false",
+    ]
+    scenario = load_scenario(None, overrides)
+    t0 = time.perf_counter()
+    result = run_scenario(scenario, out=out / mode, progress=False)
+    wall = time.perf_counter() - t0
+    k = dict(result.kpis)
+    k["bench_wall_s"] = wall
+    k["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+    return k
+
+
+def report(mode: str, k: dict, hours: float) -> None:
+    """Print the figures of one run."""
+    sim_s = hours * 3600.0
+    step, route = k.get("sumo_step_s_wall", 0.0), k.get("routing_s_wall", 0.0)
+    wall = k["bench_wall_s"]
+    print(f"[{mode}] {sim_s / wall:.0f} simulated s per wall s ({wall:.0f} s wall for {hours:g} h;"
+          f" engine loop {k.get('wall_s', wall):.0f} s); peak RSS {k['peak_rss_gb']:.2f} GB")
+    print(f"[{mode}] time: SUMO stepping {step:.0f} s ({step / wall:.0%}), routing {route:.0f} s "
+          f"({route / wall:.0%}), controller + setup {wall - step - route:.0f} s")
+    per_day = k.get("requests", 0) / hours * 24
+    print(f"[{mode}] demand {per_day:,.0f} trips/day after snapping "
+          f"({k.get('trips_dropped_off_network')} dropped off the network)")
+    print(f"[{mode}] requests {k.get('requests')}, completed {k.get('completed')}, legs "
+          f"{k.get('sumo_legs')}, teleports {k.get('sumo_teleports')}, unroutable "
+          f"{k.get('unroutable_legs')}, vanished {k.get('vanished_vehicles')}, avg trip "
+          f"{k.get('avg_trip_time_min', 0):.1f} min / {k.get('avg_trip_distance_mi', 0):.2f} mi, "
+          f"avg pickup {k.get('avg_pickup_time_min', 0):.1f} min")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--mode", choices=("meso", "micro", "both"), default="meso")
+    parser.add_argument("--hours", type=float, default=2.0, help="simulated hours (default 2)")
+    parser.add_argument("--start", default="2024-05-01T07:00:00", help="local start time")
+    parser.add_argument("--trips-per-day", type=float, default=75000.0)
+    parser.add_argument("--fleet", type=int, default=2101)
+    parser.add_argument("--demand", choices=("synthetic", "tlc_synth"), default="synthetic")
+    parser.add_argument("--sample", default="tlc/samples/yellow_tripdata_2022_sample10k.csv",
+                        help="TLC sample (under EVSUMO_DATA) the demand is calibrated on")
+    parser.add_argument("--skip-build", action="store_true")
+    parser.add_argument("--out", type=Path, default=Path(tempfile.gettempdir()) / "evsumo-bench")
+    args = parser.parse_args(argv)
+    if not os.environ.get("EVSUMO_DATA"):
+        print("set EVSUMO_DATA to the shared data folder", file=sys.stderr)
+        return 2
+    data_dir = Path(os.environ["EVSUMO_DATA"])
+    if not args.skip_build:
+        bench_build(data_dir)
+    for mode in ("meso", "micro") if args.mode == "both" else (args.mode,):
+        demand = demand_overrides(args.demand, args.trips_per_day, args.sample)
+        kpis = bench_run(mode, args.hours, args.start, args.fleet, demand, args.out)
+        report(mode, kpis, args.hours)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

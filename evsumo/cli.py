@@ -1,4 +1,4 @@
-"""The ``evsumo`` command line: ``run``, ``policies``, ``scenario fields`` (and ``data``, ``net``)."""
+"""The ``evsumo`` command line: ``run``, ``policies``, ``scenario``, ``data`` and ``net``."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ Every scenario key can be overridden with --set KEY=VALUE (TOML value), e.g.
 `evsumo scenario fields` lists every key with its default and meaning.
 
 Results go to a run folder (--out, or <output.dir>/<name>-<time>): scenario.toml, events.parquet,
-legs.parquet, trips.parquet, charging_sessions.parquet, timeseries.parquet/.csv, kpis.json, PNG plots.
+legs.parquet, trips.parquet, charging_sessions.parquet, timeseries.parquet/.csv, kpis.json,
+PNG plots.
 """
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 EARTH_RADIUS_MI = 3958.7613
@@ -24,7 +26,21 @@ def manhattan_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
     return north_south + east_west
 
 
+def haversine_mi_scalar(lat0: float, lon0: float, lat1: float, lon1: float) -> float:
+    """:func:`haversine_mi` for one pair of floats (no numpy overhead)."""
+    p0, p1 = math.radians(lat0), math.radians(lat1)
+    a = (math.sin((p1 - p0) / 2) ** 2
+         + math.cos(p0) * math.cos(p1) * math.sin(math.radians(lon1 - lon0) / 2) ** 2)
+    return 2 * EARTH_RADIUS_MI * math.asin(math.sqrt(min(1.0, max(0.0, a))))
+
+
+def manhattan_mi_scalar(lat0: float, lon0: float, lat1: float, lon1: float) -> float:
+    """:func:`manhattan_mi` for one pair of floats."""
+    return haversine_mi_scalar(lat0, lon0, lat1, lon0) + haversine_mi_scalar(lat1, lon0, lat1, lon1)
+
+
 DISTANCES = {"haversine": haversine_mi, "manhattan": manhattan_mi}
+SCALAR_DISTANCES = {"haversine": haversine_mi_scalar, "manhattan": manhattan_mi_scalar}
 
 
 def to_local_xy_mi(lat, lon, lat_ref: float) -> np.ndarray:

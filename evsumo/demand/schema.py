@@ -52,7 +52,8 @@ def validate_trips(trips: pd.DataFrame, source: str = "trip table") -> pd.DataFr
         bad = ~np.isfinite(out[col].to_numpy())
         if col in REQUIRED and bad.any():
             row = int(np.flatnonzero(bad)[0])
-            raise EvsumoError(f"{source}: {bad.sum()} row(s) with missing/NaN {col} (first: row {row})")
+            raise EvsumoError(f"{source}: {bad.sum()} row(s) with missing/NaN {col} "
+                              f"(first: row {row})")
     for col, lo, hi in [("pickup_lat", -90, 90), ("dropoff_lat", -90, 90),
                         ("pickup_lon", -180, 180), ("dropoff_lon", -180, 180)]:
         values = out[col].to_numpy()

@@ -9,7 +9,7 @@ from evsumo.demand.schema import validate_trips
 
 
 def uniform_on_sphere(n: int, bounds, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` points uniform on the sphere's surface inside ``(lat_min, lat_max, lon_min, lon_max)``."""
+    """``n`` points uniform on the sphere inside ``(lat_min, lat_max, lon_min, lon_max)``."""
     lat_min, lat_max, lon_min, lon_max = bounds
     z = rng.uniform(np.sin(np.radians(lat_min)), np.sin(np.radians(lat_max)), n)
     return np.degrees(np.arcsin(z)), rng.uniform(lon_min, lon_max, n)

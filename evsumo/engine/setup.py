@@ -51,7 +51,7 @@ def _uniform(n: int, bounds, rng: np.random.Generator) -> tuple[np.ndarray, np.n
 
 
 def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Generator):
-    """Station positions and posts: random pickup points in a percentile window, uniform, or file."""
+    """Station sites and posts: random pickups in a percentile window, uniform, or a file."""
     c = scenario.chargers
     if c.placement == "file":
         table = _points_file(scenario.resolve(c.file), "charger")

@@ -17,13 +17,14 @@ import numpy as np
 import simpy
 
 from evsumo.domain.fleet import Chargers, Fleet
-from evsumo.domain.states import CHARGING_STATES, CarState, TripState
-from evsumo.policies.charging import available_chargers
+from evsumo.domain.states import CarState, TripState
+from evsumo.policies.charging import charger_capacity
 from evsumo.policies.matching import Candidates
 from evsumo.travel.base import TravelModel
 
-S = CarState
-STATE_NAMES = {s: s.name for s in CarState}
+STATE_NAMES = {int(s): s.name for s in CarState}
+# Plain ints: numpy comparisons with IntEnum members are several times slower on the hot path.
+IDLE, TO_PICKUP, WITH_PASSENGER, TO_CHARGER, WAITING, CHARGING = (int(s) for s in CarState)
 
 
 @dataclass(frozen=True)
@@ -70,13 +71,14 @@ class Simulation:
         self.charge_cfg = scenario.charging
         self.trips_in_progress = 0
         self._drained: simpy.Event | None = None
-        self.counters = {"stranded_no_reachable_charger": 0, "battery_depleted": 0,
-                         "failed_legs": 0}
+        self.counters = {"low_soc_sent_to_nearest_charger": 0, "stranded_cars": 0,
+                         "battery_depleted": 0, "failed_legs": 0}
+        self._stranded = np.zeros(fleet.size, bool)   # idle, and cannot reach any station
         self._after_arrival = getattr(policies.selector, "after_arrival", None)
         self._min_kwh = scenario.matching.min_soc * fleet.battery_kwh
 
     # -- bookkeeping -------------------------------------------------------------------
-    def _set_state(self, car: int, state: CarState, trip: int = -1, charger: int = -1) -> None:
+    def _set_state(self, car: int, state: int, trip: int = -1, charger: int = -1) -> None:
         f = self.fleet
         f.state[car] = state
         self.rec.event(self.env.now, "car", STATE_NAMES[state], car, trip, charger,
@@ -135,14 +137,14 @@ class Simulation:
         self._trip_state(trip, TripState.WAITING)
         mask = self.policies.available(f, self.env.now, cfg)
         if not self.charge_cfg.interruption:
-            mask &= f.state == S.IDLE
+            mask &= f.state == IDLE
         cars = np.flatnonzero(mask)
         chosen = -1
         if cars.size:
-            plat, plon = d.pickup_lat[trip], d.pickup_lon[trip]
-            pickup_mi, pickup_s = self.travel.estimate(f.lat[cars], f.lon[cars], plat, plon)
+            lat, lon, soc = self._positions_now(cars)
+            pickup_mi, pickup_s = self.travel.estimate(lat, lon, d.pickup_lat[trip],
+                                                       d.pickup_lon[trip])
             need = (pickup_mi + d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi
-            soc = f.soc[cars]
             cand = Candidates(cars, pickup_mi, pickup_s, soc,
                               soc * f.battery_kwh - need >= self._min_kwh)
             i = self.policies.selector.select(cand)
@@ -157,15 +159,27 @@ class Simulation:
             return
         self.start_trip(chosen, trip)
 
+    def _positions_now(self, cars: np.ndarray):
+        """Position and SoC of candidate cars now; cars driving to a charger are mid-leg."""
+        f = self.fleet
+        lat, lon, soc = f.lat[cars], f.lon[cars], f.soc[cars]
+        moving = np.flatnonzero(f.state[cars] == TO_CHARGER)
+        for i in moving.tolist():
+            car = int(cars[i])
+            now = self.travel.where(f.leg[car])
+            lat[i], lon[i] = now.lat, now.lon
+            soc[i] -= now.distance_mi * f.kwh_per_mi / f.battery_kwh
+        return lat, lon, soc
+
     # -- Algorithm 1: run trip ------------------------------------------------------------
     def start_trip(self, car: int, trip: int) -> None:
         """Interrupt any charging activity, mark the match, and start driving to the pickup."""
         f, d = self.fleet, self.demand
-        if f.state[car] in CHARGING_STATES:
+        if f.state[car] >= TO_CHARGER:
             self.interrupt_charging(car)
         self.rec.trip_car[trip] = car
         self._trip_state(trip, TripState.MATCHED, car)
-        self._set_state(car, S.DRIVING_WITHOUT_PASSENGER, trip)
+        self._set_state(car, TO_PICKUP, trip)
         leg = self.travel.drive(car, "pickup", (f.lat[car], f.lon[car]),
                                 (d.pickup_lat[trip], d.pickup_lon[trip]))
         f.leg[car] = leg
@@ -185,9 +199,9 @@ class Simulation:
         rec.trip_pickup_s[trip] = self.env.now - pickup.start_s
         if result.failed:
             self._trip_state(trip, TripState.FAILED, car, reason=f"pickup_{result.failed}")
-            self._set_state(car, S.IDLE, trip)
+            self._set_state(car, IDLE, trip)
             return
-        self._set_state(car, S.DRIVING_WITH_PASSENGER, trip)
+        self._set_state(car, WITH_PASSENGER, trip)
         leg = self.travel.drive(car, "trip", (f.lat[car], f.lon[car]),
                                 (d.dropoff_lat[trip], d.dropoff_lon[trip]))
         f.leg[car] = leg
@@ -199,42 +213,58 @@ class Simulation:
             self._trip_state(trip, TripState.FAILED, car, reason=f"trip_{result.failed}")
         else:
             self._trip_state(trip, TripState.COMPLETED, car)
-        self._set_state(car, S.IDLE, trip)
+        self._set_state(car, IDLE, trip)
 
     # -- charging policy --------------------------------------------------------------
     def send_cars_to_chargers(self) -> None:
         """Paper §5.2: idle cars with SoC ≤ C(t) go to an available, reachable charger."""
         f, ch, cfg = self.fleet, self.chargers, self.charge_cfg
         c_t = self.policies.threshold.value(self.env.now)
-        cars = np.flatnonzero((f.state == S.IDLE) & (f.soc <= c_t) & (f.soc < cfg.target_soc))
+        cars = np.flatnonzero((f.state == IDLE) & (f.soc <= c_t) & (f.soc < cfg.target_soc)
+                              & ~self._stranded)
         if cars.size == 0:
             return
-        available = available_chargers(ch, cfg.alpha)
-        while cars.size and available.any():
-            choice = self.policies.charger_choice.choose(f.lat[cars], f.lon[cars], ch, available)
-            rest = []
-            for k, (car, charger) in enumerate(zip(cars.tolist(), choice.tolist(), strict=True)):
-                if charger < 0:
-                    continue
-                if not available[charger]:       # filled by an earlier car of this batch
-                    rest = cars[k:]
+        capacity = charger_capacity(ch, cfg.alpha)
+        while cars.size and capacity.any():
+            # At most sum(capacity) cars can be placed; choosing for more is wasted work.
+            take = int(min(cars.size, capacity.sum()))
+            batch, cars = cars[:take], cars[take:]
+            choice = self.policies.charger_choice.choose(f.lat[batch], f.lon[batch], ch,
+                                                         capacity > 0)
+            sent = choice >= 0
+            batch, choice = batch[sent], choice[sent]
+            miles, _ = self.travel.estimate(f.lat[batch], f.lon[batch], ch.lat[choice],
+                                            ch.lon[choice])
+            forced = miles * f.kwh_per_mi > f.soc[batch] * f.battery_kwh
+            if forced.any():
+                choice[forced] = self._nearest_reachable(batch[forced])
+                keep = choice >= 0
+                batch, choice, forced = batch[keep], choice[keep], forced[keep]
+            for k, (car, charger) in enumerate(zip(batch.tolist(), choice.tolist(), strict=True)):
+                if capacity[charger] == 0 and not forced[k]:  # filled by an earlier car
+                    cars = np.concatenate([batch[k:], cars])
                     break
-                miles, _ = self.travel.estimate(f.lat[car], f.lon[car], ch.lat[charger],
-                                                ch.lon[charger])
-                if float(miles) * f.kwh_per_mi > f.soc[car] * f.battery_kwh:
-                    self.counters["stranded_no_reachable_charger"] += 1
-                    continue
                 self.drive_to_charger(car, charger)
-                free = ch.posts[charger] - ch.occupancy[charger]
-                available[charger] = free > cfg.alpha * ch.driving_to[charger]
-            cars = np.asarray(rest, dtype=np.int64)
+                capacity[charger] = max(capacity[charger] - 1, 0)
+
+    def _nearest_reachable(self, cars: np.ndarray) -> np.ndarray:
+        """For cars that cannot reach any available station: the nearest station if they can
+        reach it (they queue there, whatever the alpha rule says), else -1 (stranded)."""
+        f, ch = self.fleet, self.chargers
+        idx = ch.nearest(f.lat[cars], f.lon[cars], k=1)[0][:, 0]
+        miles, _ = self.travel.estimate(f.lat[cars], f.lon[cars], ch.lat[idx], ch.lon[idx])
+        ok = miles * f.kwh_per_mi <= f.soc[cars] * f.battery_kwh
+        self._stranded[cars[~ok]] = True
+        self.counters["stranded_cars"] += int((~ok).sum())
+        self.counters["low_soc_sent_to_nearest_charger"] += int(ok.sum())
+        return np.where(ok, idx, -1)
 
     # -- Algorithm 2: drive to the charger -----------------------------------------------
     def drive_to_charger(self, car: int, charger: int) -> None:
         f, ch = self.fleet, self.chargers
         f.charger[car] = charger
         ch.driving_to[charger] += 1
-        self._set_state(car, S.DRIVING_TO_CHARGER, charger=charger)
+        self._set_state(car, TO_CHARGER, charger=charger)
         leg = self.travel.drive(car, "to_charger", (f.lat[car], f.lon[car]),
                                 (ch.lat[charger], ch.lon[charger]))
         f.leg[car] = leg
@@ -251,9 +281,9 @@ class Simulation:
         f.process[car] = None
         if result.failed:
             f.charger[car] = -1
-            self._set_state(car, S.IDLE, charger=charger)
+            self._set_state(car, IDLE, charger=charger)
             return
-        self._set_state(car, S.WAITING_FOR_CHARGER, charger=charger)
+        self._set_state(car, WAITING, charger=charger)
         ch.queue[charger].append(car)
         f.queued_s[car] = self.env.now
         self.serve_queue(charger)
@@ -267,7 +297,7 @@ class Simulation:
             car = queue.popleft()
             ch.occupancy[charger] += 1
             f.charge_start_s[car] = self.env.now
-            self._set_state(car, S.CHARGING, charger=charger)
+            self._set_state(car, CHARGING, charger=charger)
             if ch.busy(charger):
                 self._charger_event(charger)
             kwh = (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh
@@ -284,7 +314,7 @@ class Simulation:
         kwh = (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh
         self._end_charge(car, charger, max(kwh, 0.0), "full")
         f.soc[car] = self.charge_cfg.target_soc
-        self._set_state(car, S.IDLE, charger=charger)
+        self._set_state(car, IDLE, charger=charger)
         self.serve_queue(charger)
 
     def _end_charge(self, car: int, charger: int, kwh: float, outcome: str) -> None:
@@ -307,7 +337,7 @@ class Simulation:
         f, ch = self.fleet, self.chargers
         charger = int(f.charger[car])
         state = f.state[car]
-        if state == S.DRIVING_TO_CHARGER:
+        if state == TO_CHARGER:
             leg = f.leg[car]
             result = self.travel.interrupt(leg)
             self._arrive(car, leg, result, charger=charger)
@@ -316,12 +346,12 @@ class Simulation:
             f.process[car].interrupt()
             f.process[car] = None
             f.charger[car] = -1
-        elif state == S.WAITING_FOR_CHARGER:
+        elif state == WAITING:
             ch.queue[charger].remove(car)
             self.rec.sessions.append((car, charger, f.queued_s[car], np.nan, self.env.now,
                                       0.0, "left_queue"))
             f.charger[car] = -1
-        elif state == S.CHARGING:
+        elif state == CHARGING:
             hours = (self.env.now - f.charge_start_s[car]) / 3600.0
             kwh = min(f.charge_kw * hours,
                       (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh)
@@ -329,8 +359,8 @@ class Simulation:
             self._end_charge(car, charger, max(kwh, 0.0), "interrupted")
         self.rec.event(self.env.now, "interrupt", STATE_NAMES[state], car, -1, charger,
                        float(f.soc[car]), float(f.lat[car]), float(f.lon[car]))
-        self._set_state(car, S.IDLE, charger=charger)
-        if state == S.CHARGING:
+        self._set_state(car, IDLE, charger=charger)
+        if state == CHARGING:
             self.serve_queue(charger)
 
     # -- time series and the run ----------------------------------------------------------

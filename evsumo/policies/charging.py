@@ -72,6 +72,19 @@ def available_chargers(chargers: Chargers, alpha: float) -> np.ndarray:
     return free > alpha * chargers.driving_to
 
 
+def charger_capacity(chargers: Chargers, alpha: float) -> np.ndarray:
+    """How many more cars each station can be sent before the alpha rule calls it unavailable.
+
+    The k-th extra car is allowed while free > alpha × (driving + k - 1); with alpha = 0 a
+    station with a free post accepts any number (capped at the fleet-sized int32 range).
+    """
+    free = (chargers.posts - chargers.occupancy).astype(float)
+    slack = free - alpha * chargers.driving_to
+    if alpha == 0:
+        return np.where(slack > 0, np.iinfo(np.int32).max // max(chargers.size, 1), 0)
+    return np.where(slack > 0, np.ceil(slack / alpha), 0).astype(np.int64)
+
+
 @CHARGER_CHOICES.register("closest_available")
 class ClosestAvailableCharger:
     """Each car goes to the nearest available station."""
@@ -85,8 +98,12 @@ class ClosestAvailableCharger:
         ok = np.flatnonzero(available)
         if ok.size == 0:
             return np.full(len(lat), -1)
-        tree = cKDTree(chargers.xy[ok])
-        _, idx = tree.query(to_local_xy_mi(lat, lon, chargers.lat_ref), k=1, p=chargers.p)
+        xy = to_local_xy_mi(lat, lon, chargers.lat_ref)
+        if len(xy) * ok.size <= 50_000:  # a few cars: a direct distance matrix is cheapest
+            diff = np.abs(xy[:, None, :] - chargers.xy[ok][None, :, :])
+            dist = diff.sum(axis=2) if chargers.p == 1 else np.hypot(diff[..., 0], diff[..., 1])
+            return ok[np.argmin(dist, axis=1)]
+        _, idx = cKDTree(chargers.xy[ok]).query(xy, k=1, p=chargers.p)
         return ok[np.asarray(idx).reshape(-1)]
 
 

@@ -119,7 +119,7 @@ class AdaptivePowerOfD:
         return _highest_soc_feasible(cand, cand.nearest(self.d))
 
     def after_arrival(self, fleet: Fleet, now_s: float, matched: bool) -> None:
-        idle_high = np.count_nonzero((fleet.state == CarState.IDLE)
+        idle_high = np.count_nonzero((fleet.state == int(CarState.IDLE))
                                      & (fleet.soc >= self.cfg.adaptive_high_soc))
         self._share_sum += idle_high / fleet.size
         self._arrivals += 1

@@ -90,7 +90,7 @@ def _cross_checks(s: Scenario) -> None:
     if s.fleet.size == 0 and not s.fleet.size_from_demand:
         raise EvsumoError("scenario key fleet.size: must be >= 1 (or set fleet.size_from_demand)")
     sched = s.charging.schedule
-    if not sched or sched[0][0] != 0 or any(b[0] <= a[0] for a, b in zip(sched, sched[1:])):
+    if not sched or sched[0][0] != 0 or any(b[0] <= a[0] for a, b in zip(sched, sched[1:], strict=False)):
         raise EvsumoError("scenario key charging.schedule: hours must start at 0 and increase")
     if any(not (0 <= c <= 1) or not (0 <= h < 24) for h, c in sched):
         raise EvsumoError("scenario key charging.schedule: hours in [0, 24), values in [0, 1]")

@@ -5,7 +5,8 @@ Positions are WGS84 ``(lat, lon)`` everywhere in the engine. A model that needs 
 
 A drive is a :class:`Leg`: the engine yields ``leg.done`` and receives a :class:`LegResult`
 when the car arrives; :meth:`TravelModel.interrupt` stops a leg early (a car driving to a
-charger is dispatched) and tells where the car is and how far it drove.
+charger is dispatched) and tells where the car is and how far it drove; :meth:`TravelModel.where`
+tells the same without stopping it (used to rank a car that is still driving).
 """
 
 from __future__ import annotations
@@ -84,6 +85,10 @@ class TravelModel(ABC):
     def drive(self, car: int, kind: str, origin: tuple[float, float],
               dest: tuple[float, float]) -> Leg:
         """Start a drive now; ``leg.done`` succeeds with a :class:`LegResult` on arrival."""
+
+    @abstractmethod
+    def where(self, leg: Leg) -> LegResult:
+        """Where the car of a running ``leg`` is now and how far it has driven; the leg goes on."""
 
     @abstractmethod
     def interrupt(self, leg: Leg) -> LegResult:

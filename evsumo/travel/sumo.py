@@ -262,6 +262,22 @@ class SumoTravel(TravelModel):
             self._wake.succeed()
         return leg
 
+    def where(self, leg: Leg) -> LegResult:
+        """Where the car of a running leg is in SUMO now; the vehicle drives on."""
+        now = self.env.now
+        vid = leg.extra.get("vid")
+        if vid is None or vid not in self._driving:
+            if "result" in leg.extra:
+                return leg.extra["result"]
+            edge, pos = self._pos[leg.car]
+            return LegResult(0.0, now - leg.start_s, *self.roads.latlon_at(edge, pos))
+        try:
+            edge, pos, metres = self._where(vid, leg)
+        except self._errors:
+            (edge, pos), metres = leg.extra["origin_road"], 0.0
+        lat, lon = self.roads.latlon_at(edge, pos)
+        return LegResult(max(metres, 0.0) / METERS_PER_MILE, now - leg.start_s, lat, lon)
+
     def interrupt(self, leg: Leg) -> LegResult:
         """Take the car out of SUMO where it is now; it will be routed from that edge."""
         now = self.env.now

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import simpy
 
-from evsumo.geo import DISTANCES
+from evsumo.geo import DISTANCES, SCALAR_DISTANCES
 from evsumo.travel.base import Leg, LegResult, TravelModel
 
 
@@ -21,6 +21,7 @@ class TeleportTravel(TravelModel):
     def __init__(self, distance: str = "haversine", correction_factor: float = 1.0,
                  speed_mph: float = 11.21):
         self._distance = DISTANCES[distance]
+        self._distance_scalar = SCALAR_DISTANCES[distance]
         self.correction_factor = float(correction_factor)
         self.speed_mph = float(speed_mph)
         self._seconds_per_mi = 3600.0 / self.speed_mph
@@ -35,15 +36,19 @@ class TeleportTravel(TravelModel):
 
     def drive(self, car: int, kind: str, origin: tuple[float, float],
               dest: tuple[float, float]) -> Leg:
-        miles = float(self._distance(origin[0], origin[1], dest[0], dest[1])) * self.correction_factor
+        miles = self._distance_scalar(*origin, *dest) * self.correction_factor
         seconds = miles * self._seconds_per_mi
         result = LegResult(miles, seconds, dest[0], dest[1])
         done = self.env.timeout(seconds, value=result)
         return Leg(car, kind, self.env.now, origin, dest, miles, seconds, done)
 
-    def interrupt(self, leg: Leg) -> LegResult:
+    def where(self, leg: Leg) -> LegResult:
         elapsed = self.env.now - leg.start_s
         share = min(1.0, elapsed / leg.estimate_s) if leg.estimate_s > 0 else 1.0
         lat = leg.origin[0] + share * (leg.dest[0] - leg.origin[0])
         lon = leg.origin[1] + share * (leg.dest[1] - leg.origin[1])
         return LegResult(share * leg.estimate_mi, elapsed, lat, lon)
+
+    def interrupt(self, leg: Leg) -> LegResult:
+        # a timeout cannot be cancelled; the engine stops waiting for it, which is enough
+        return self.where(leg)

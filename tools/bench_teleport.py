@@ -1,0 +1,72 @@
+"""Benchmark the teleport engine at the paper's scale; prints wall time, events/s, growth, memory.
+
+Paper scale: 2101 EVs, 270 chargers × 4 posts, ~225,000 trips over 72 h (synthetic Poisson
+demand at 52.2 requests/min), power-of-10, charge idle all the time, interruption on.
+
+    python tools/bench_teleport.py            # 1 day and 3 days, each in a fresh process
+    python tools/bench_teleport.py --days 3   # one run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+PAPER = [
+    "fleet.size=2101", "chargers.count=270", "chargers.posts=4",
+    "matching.policy='power_of_d'", "matching.d=10",
+    "charging.threshold='always'", "charging.interruption=true",
+    "demand.source='synthetic'", "demand.rate_per_min=52.18",
+    "output.progress=false",
+]
+
+
+def one_run(days: float, plots: bool) -> dict:
+    """Run the paper-scale scenario for ``days`` in this process and return figures."""
+    from evsumo.engine.run import run_scenario
+    from evsumo.scenario import load_scenario
+
+    scenario = load_scenario(None, PAPER + [f"duration_h={24 * days}", "name='bench'",
+                                            f"output.plots={str(plots).lower()}"])
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        result = run_scenario(scenario, out=out)
+        wall = time.perf_counter() - t0
+    k = result.kpis
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return {"days": days, "wall_s": round(wall, 2), "sim_wall_s": round(k["wall_s"], 2),
+            "requests": k["requests"], "events": k["events"],
+            "events_per_s": round(k["events"] / wall), "trips_per_s": round(k["requests"] / wall),
+            "peak_rss_mb": round(peak_mb), "service_level": round(k["service_level"], 2),
+            "avg_pickup_min": round(k["avg_pickup_time_min"], 2)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--days", type=float, help="one run of this many days (in-process)")
+    parser.add_argument("--plots", action="store_true", help="also write the PNG plots")
+    args = parser.parse_args()
+    if args.days:
+        print(json.dumps(one_run(args.days, args.plots)))
+        return
+    rows = []
+    for days in (1, 3):
+        cmd = [sys.executable, __file__, "--days", str(days)] + (["--plots"] if args.plots else [])
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        rows.append(json.loads(out.strip().splitlines()[-1]))
+        print(json.dumps(rows[-1]))
+    one, three = rows
+    print(f"\n1 day: {one['wall_s']} s wall, {one['requests']:,} trips; "
+          f"3 days: {three['wall_s']} s wall, {three['requests']:,} trips, "
+          f"{three['events_per_s']:,} events/s, peak RSS {three['peak_rss_mb']} MB")
+    print(f"growth 1 -> 3 days: wall x{three['wall_s'] / one['wall_s']:.2f} for trips "
+          f"x{three['requests'] / one['requests']:.2f} (linear = equal ratios)")
+
+
+if __name__ == "__main__":
+    main()

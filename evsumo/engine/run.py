@@ -72,7 +72,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
     started = time.perf_counter()
     rng = setup.rng_streams(scenario.seed)
     policies = setup.build_policies(scenario, rng["matching"])
-    trips = load_demand(scenario, rng["demand"])
+    trips, demand_notes = load_demand(scenario, rng["demand"])
     run_dir = new_run_dir(scenario, out)
     write_scenario(scenario, run_dir / "scenario.toml")
     env = simpy.Environment()
@@ -84,7 +84,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
         trips, off_network = setup.snap_trips(trips, travel)
         if trips.empty:
             raise EvsumoError("demand: every trip has an end off the road network")
-        size = scenario.fleet.size
+        size = setup.fleet_size(scenario, trips, travel)
         lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"])
         lat, lon = setup.snap_sites(lat, lon, travel, "chargers")
         p = 1 if scenario.travel.distance == "manhattan" else 2
@@ -99,6 +99,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
         sim = Simulation(scenario, env, fleet, chargers, demand, travel, policies,
                          Recorder(demand.size))
         sim.counters["trips_dropped_off_network"] = off_network
+        sim.counters.update(demand_notes)
         show = scenario.output.progress if progress is None else progress
         bar, update = _progress(scenario, show)
         sim.run(scenario.duration_s, scenario.output.timeseries_step_s, update)

@@ -121,6 +121,20 @@ def demand_arrays(trips: pd.DataFrame, travel: TravelModel, chargers: Chargers) 
                   np.asarray(reserve_mi, float))
 
 
+def fleet_size(scenario: Scenario, trips: pd.DataFrame, travel: TravelModel) -> int:
+    """``fleet.size``, or the peak number of concurrent trips (recorded durations when the
+    demand has them, else the travel model's estimates) with ``fleet.size_from_demand``."""
+    if not scenario.fleet.size_from_demand:
+        return scenario.fleet.size
+    from evsumo.demand.tlc_synth import peak_concurrent_trips
+
+    if "trip_duration_s" not in trips.columns:
+        _, seconds = travel.estimate(trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy(),
+                                     trips.dropoff_lat.to_numpy(), trips.dropoff_lon.to_numpy())
+        trips = trips.assign(trip_duration_s=seconds)
+    return max(1, peak_concurrent_trips(trips))
+
+
 def build_fleet(scenario: Scenario, lat, lon, rng: np.random.Generator) -> Fleet:
     """Cars at their positions with SoC drawn uniformly from the initial range."""
     f = scenario.fleet

@@ -134,7 +134,19 @@ def scenario_from_dict(data: dict, overrides: typing.Iterable[str] = (),
         data_dir = Path(os.environ["EVSUMO_DATA"])
     scenario = dataclasses.replace(scenario, base_dir=Path(base_dir), data_dir=data_dir)
     _cross_checks(scenario)
-    return scenario
+    return _apply_calibration(scenario)
+
+
+def _apply_calibration(scenario: Scenario) -> Scenario:
+    """Take the correction factor and speed from ``travel.calibration`` when it names a file."""
+    if not scenario.travel.calibration:
+        return scenario
+    from evsumo.demand.calibrate import load_calibration
+
+    cal = load_calibration(scenario.resolve(scenario.travel.calibration))
+    travel = dataclasses.replace(scenario.travel, correction_factor=cal.correction_factor,
+                                 speed_mph=cal.speed_mph)
+    return dataclasses.replace(scenario, travel=travel)
 
 
 def load_scenario(path: str | Path | None = None, overrides: typing.Iterable[str] = (),

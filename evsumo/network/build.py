@@ -105,9 +105,11 @@ class BuildResult:
 
 
 def sumo_home() -> Path:
-    """SUMO_HOME of the ``eclipse-sumo`` wheel (or the environment's)."""
-    if os.environ.get("SUMO_HOME"):
-        return Path(os.environ["SUMO_HOME"])
+    """SUMO_HOME of the environment if it holds SUMO's binaries, else the ``eclipse-sumo``
+    wheel's (importing libsumo points SUMO_HOME at the binary-less ``sumo_data`` package)."""
+    env = os.environ.get("SUMO_HOME")
+    if env and (Path(env) / "bin").is_dir():
+        return Path(env)
     try:
         import sumo
     except ImportError as exc:

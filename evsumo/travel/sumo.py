@@ -441,15 +441,11 @@ class SumoTravel(TravelModel):
         self._finish(leg, LegResult(metres / METERS_PER_MILE, duration, leg.dest[0], leg.dest[1]))
 
     def _die(self, reason: str) -> None:
-        """SUMO is unusable: fail every driving leg now; later legs fail at once."""
+        """SUMO is unusable: stop the run with a clear error; the engine writes what it has."""
         self._dead = reason
         self._counters["sumo_errors"] += 1
-        warnings.warn(reason + " — the remaining legs fail with 'sumo_error'", stacklevel=3)
-        for leg in self._driving.values():
-            self._finish(leg, LegResult(0.0, self.env.now - leg.start_s, leg.origin[0],
-                                        leg.origin[1], "sumo_error"))
-            self._pos[leg.car] = leg.extra["origin_road"]
         self._driving.clear()
+        raise EvsumoError(reason)
 
     def _write_speed_by_hour(self, run_dir: Path) -> None:
         """Network mean speed per hour (SUMO edgeData, all vehicles) beside the fleet's legs."""

@@ -1,0 +1,155 @@
+"""The whole engine in SUMO mode, on a real netgenerate grid through libsumo (no mocks)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
+from evsumo.engine.run import run_scenario
+from evsumo.errors import EvsumoError
+from evsumo.network.build import grid_network
+from evsumo.scenario import scenario_from_dict
+from evsumo.travel.sumo import SumoTravel
+
+pytestmark = pytest.mark.sumo
+
+BOUNDS = [40.7505, 40.7620, -73.9885, -73.9740]  # inside the 1.4 km grid below
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    """An 8×8 grid of 200 m blocks placed at 40.75 N, 73.99 W."""
+    return grid_network(tmp_path_factory.mktemp("grid") / "grid.net.xml", 8, 200.0)
+
+
+def _scenario(grid, **over):
+    data: dict = {
+        "name": "sumo_small", "start": "2024-05-01T08:00:00", "duration_h": 1.0, "seed": 3,
+        "fleet": {"size": 30}, "chargers": {"count": 4, "posts": 2},
+        "matching": {"policy": "power_of_d", "d": 3.0,
+                     "available": "idle_charging_waiting_driving"},
+        "charging": {"threshold": "always", "alpha": 0.5},
+        "travel": {"model": "sumo"},
+        "sumo": {"net": str(grid), "snap_max_m": 100.0},
+        "demand": {"source": "synthetic", "rate_per_min": 2.0, "bounds": BOUNDS},
+        "output": {"plots": False, "progress": False},
+    }
+    for key, value in over.items():
+        section, _, field = key.partition(".")
+        if field:
+            data[section][field] = value
+        else:
+            data[section] = value
+    return scenario_from_dict(data)
+
+
+@pytest.fixture(scope="module")
+def run(grid, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    return run_scenario(_scenario(grid), out=out)
+
+
+def _hash(run_dir) -> str:
+    events = pd.read_parquet(run_dir / "events.parquet")
+    return hashlib.sha256(events.to_csv(index=False).encode()).hexdigest()
+
+
+def test_sumo_run_passes_engine_invariants(run):
+    events = pd.read_parquet(run.run_dir / "events.parquet")
+    trips = pd.read_parquet(run.run_dir / "trips.parquet")
+    k = run.kpis
+    assert k["travel_model"] == "sumo" and k["sumo_legs"] > 0 and k["completed"] > 0
+    terminal = events[(events.kind == "trip") & events.state.isin(["COMPLETED", "RENEGED",
+                                                                     "FAILED"])]
+    assert terminal.groupby("trip").size().eq(1).all()
+    assert len(terminal) == len(trips)
+    cars = events[events.kind == "car"]
+    assert cars.soc.between(0, 1).all()
+    for _, rows in cars.groupby("car", sort=False):
+        states = [CarState[s] for s in rows.state]
+        for a, b in zip([CarState.IDLE] + states[:-1], states, strict=True):
+            assert b in LEGAL_CAR_TRANSITIONS[a], (a, b)
+    balance = (k["energy_initial_kwh"] + k["energy_charged_kwh"] - k["energy_consumed_kwh"]
+               - k["energy_final_kwh"])
+    assert abs(balance) < 1e-6
+
+
+def test_sumo_legs_carry_sumo_time_beside_teleport_estimate(run):
+    legs = pd.read_parquet(run.run_dir / "legs.parquet")
+    arrived = legs[legs.outcome == "arrived"]
+    sumo_s = arrived.end_s - arrived.start_s
+    assert (arrived.estimate_s > 0).any()
+    assert not np.allclose(sumo_s, arrived.estimate_s)   # SUMO times, not the estimate
+    assert (run.run_dir / "sumo_speed_by_hour.csv").exists()
+    assert "sumo_teleports" in json.loads((run.run_dir / "kpis.json").read_text())
+
+
+def test_interrupted_drive_to_charger_continues_from_its_road_position(run, grid):
+    """A car dispatched while driving to a charger starts its pickup where SUMO had it."""
+    events = pd.read_parquet(run.run_dir / "events.parquet")
+    assert run.kpis["drives_to_charger_interrupted"] > 0
+    travel = SumoTravel(grid, None)  # only its road index is used, SUMO is not started
+    checked = 0
+    car_rows = events[events.kind == "car"]
+    for i in np.flatnonzero((events.kind == "interrupt")
+                            & (events.state == "DRIVING_TO_CHARGER")):
+        stop = events.iloc[i]
+        later = car_rows[(car_rows.index > events.index[i]) & (car_rows.car == stop.car)]
+        idle, nxt = later.iloc[0], later.iloc[1]
+        assert idle.state == "IDLE" and nxt.state == "DRIVING_WITHOUT_PASSENGER"
+        assert (nxt.lat, nxt.lon) == (stop.lat, stop.lon)
+        assert travel.snap([stop.lat], [stop.lon]).offset_m[0] < 1.0   # on a road
+        checked += 1
+    assert checked > 0
+
+
+def test_same_seed_same_event_log_other_seed_differs(grid, tmp_path, run):
+    again = run_scenario(_scenario(grid), out=tmp_path / "again")
+    other = run_scenario(_scenario(grid, **{"seed": 4}), out=tmp_path / "other")
+    assert _hash(again.run_dir) == _hash(run.run_dir)
+    assert _hash(other.run_dir) != _hash(run.run_dir)
+
+
+def test_pickups_off_the_network_are_counted_and_dropped(grid, tmp_path):
+    rng = np.random.default_rng(0)
+    n = 40
+    trips = pd.DataFrame({
+        "request_time_s": np.sort(rng.uniform(0, 1800, n)),
+        "pickup_lat": rng.uniform(*BOUNDS[:2], n), "pickup_lon": rng.uniform(*BOUNDS[2:], n),
+        "dropoff_lat": rng.uniform(*BOUNDS[:2], n), "dropoff_lon": rng.uniform(*BOUNDS[2:], n)})
+    trips.loc[[3, 17, 25], "pickup_lat"] = 40.80          # ~5 km north of the grid
+    path = tmp_path / "trips.csv"
+    trips.to_csv(path, index=False)
+    result = run_scenario(_scenario(grid, **{"demand.source": "file", "demand.file": str(path)}),
+                          out=tmp_path / "run")
+    assert result.kpis["trips_dropped_off_network"] == 3
+    assert result.kpis["requests"] == n - 3
+
+
+def test_sumo_failure_mid_run_is_a_clean_error_with_results_kept(grid, tmp_path, monkeypatch):
+    """SUMO shut down under the controller (as if it crashed) stops the run with EvsumoError."""
+    start = SumoTravel.start
+
+    def start_then_break(self, env, run_dir=None):
+        start(self, env, run_dir)
+
+        def sabotage():
+            yield env.timeout(1200)
+            self._sumo.close()   # the next simulationStep raises FatalTraCIError
+            if self._wake is not None and not self._wake.triggered:
+                self._wake.succeed()
+
+        env.process(sabotage())
+
+    monkeypatch.setattr(SumoTravel, "start", start_then_break)
+    out = tmp_path / "run"
+    with pytest.raises(EvsumoError, match="SUMO failed"):
+        run_scenario(_scenario(grid), out=out)
+    kpis = json.loads((out / "kpis.json").read_text())
+    assert kpis["partial"] is True and kpis["completed"] > 0
+    assert (out / "events.parquet").exists()

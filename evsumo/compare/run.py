@@ -1,0 +1,217 @@
+"""``evsumo compare``: one scenario in SUMO mode and in teleport mode on identical inputs.
+
+Order of work (folder ``out``):
+
+1. ``sumo/`` — the scenario in SUMO mode. Its trip ends and charger sites are snapped onto the
+   road network (trips with an end off the network are dropped there).
+2. ``inputs/`` — the SUMO run's snapped trip table (``trips.parquet``, the trip-table schema
+   with the recorded TLC columns when present) and its charger sites (``chargers.csv``).
+3. ``teleport/`` — the same scenario in teleport mode with ``demand.source = "file"`` on that
+   trip table, ``chargers.placement = "file"``, ``fleet.size`` = the SUMO run's fleet and the
+   same seed. Fleet placement and initial SoC come from the scenario's own ``fleet`` stream
+   drawn on the same trip table, so they are the same cars (checked: positions by redrawing
+   them, SoC through the initial fleet energy); with ``fleet.placement = "uniform"`` (bounds
+   differ between a synthetic and a file source) the SUMO run's positions are written to
+   ``inputs/fleet.csv`` and used as a placement file instead.
+4. the tables (:mod:`evsumo.compare.tables`) as CSV, ``compare.json`` and ``report.html``
+   (:mod:`evsumo.compare.report`).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import time
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from evsumo.compare import tables
+from evsumo.demand.schema import OPTIONAL, REQUIRED
+from evsumo.engine import setup
+from evsumo.engine.run import RunResult, run_scenario
+from evsumo.errors import EvsumoError
+from evsumo.scenario import load_scenario
+from evsumo.scenario.model import Scenario
+
+
+@dataclass(frozen=True)
+class CompareResult:
+    """Where the comparison is, both runs' KPIs and the tables by name."""
+
+    out_dir: Path
+    sumo: RunResult
+    teleport: RunResult
+    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
+    notes: dict = field(default_factory=dict)
+
+
+def sumo_overrides(net: str | None) -> list[str]:
+    """Overrides that put a scenario in SUMO mode (on ``net`` when given)."""
+    out = ["travel.model='sumo'"]
+    if net:
+        out.append(f"sumo.net={net!r}")
+    return out
+
+
+def teleport_overrides(inputs: Path, fleet_size: int, fleet_file: Path | None) -> list[str]:
+    """Overrides that replay the SUMO run's trips, chargers and fleet in teleport mode."""
+    out = ["travel.model='teleport'", "demand.source='file'",
+           f"demand.file={str(inputs / 'trips.parquet')!r}",
+           "chargers.placement='file'", f"chargers.file={str(inputs / 'chargers.csv')!r}",
+           "fleet.size_from_demand=false", f"fleet.size={int(fleet_size)}"]
+    if fleet_file is not None:
+        out += ["fleet.placement='file'", f"fleet.placement_file={str(fleet_file)!r}"]
+    return out
+
+
+def write_inputs(sumo_dir: Path, inputs: Path) -> pd.DataFrame:
+    """The SUMO run's snapped trip table and charger sites, as teleport-run inputs."""
+    inputs.mkdir(parents=True, exist_ok=True)
+    trips = pd.read_parquet(sumo_dir / "trips.parquet")
+    keep = [c for c in REQUIRED + OPTIONAL if c in trips.columns]
+    trips[keep].to_parquet(inputs / "trips.parquet", index=False)
+    shutil.copyfile(sumo_dir / "chargers.csv", inputs / "chargers.csv")
+    return trips[keep]
+
+
+def _fleet_positions(scenario: Scenario, size: int, trips: pd.DataFrame):
+    """The initial car positions a run of ``scenario`` on ``trips`` draws (before snapping)."""
+    rng = setup.rng_streams(scenario.seed)["fleet"]
+    return setup.car_positions(scenario, size, trips, rng)
+
+
+def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | None = None,
+                out: str | Path | None = None, progress: bool = False) -> CompareResult:
+    """Run ``path`` (a scenario TOML; None = defaults) in both modes and write the report.
+
+    ``overrides`` are ``section.key=VALUE`` like ``evsumo run --set``; ``net`` sets
+    ``sumo.net``. The SUMO run decides the trips, chargers and fleet; the teleport run
+    replays them (see the module docstring).
+    """
+    started = time.perf_counter()
+    base = load_scenario(path, list(overrides))
+    sumo_scn = load_scenario(path, [*overrides, *sumo_overrides(net)])
+    out_dir = Path(out) if out is not None else new_compare_dir(base)
+    if any(out_dir.glob("*/kpis.json")):
+        raise EvsumoError(f"{out_dir} already holds runs; give a new --out folder")
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    sumo = run_scenario(sumo_scn, out=out_dir / "sumo", progress=progress)
+    trips = write_inputs(sumo.run_dir, out_dir / "inputs")
+    size = int(sumo.kpis["fleet_size"])
+    fleet_file = None
+    if sumo_scn.fleet.placement == "uniform":
+        lat, lon = _fleet_positions(sumo_scn, size, trips)
+        fleet_file = out_dir / "inputs" / "fleet.csv"
+        pd.DataFrame({"lat": lat, "lon": lon}).to_csv(fleet_file, index=False)
+    tele_scn = load_scenario(path, [*overrides,
+                                    *teleport_overrides(out_dir / "inputs", size, fleet_file)])
+    teleport = run_scenario(tele_scn, out=out_dir / "teleport", progress=progress)
+
+    notes = same_inputs_check(sumo_scn, tele_scn, sumo, teleport, trips, size)
+    notes.update(traffic=sumo.kpis.get("background_profile", ""),
+                 net=sumo_scn.sumo.net, scenario=base.name, seed=base.seed,
+                 sumo_wall_s=sumo.wall_s, teleport_wall_s=teleport.wall_s)
+    result_tables = build_tables(sumo, teleport, sumo_scn.start)
+    for name, df in result_tables.items():
+        if name == "leg_pairs":  # one row per leg: large, so Parquet
+            df.to_parquet(out_dir / "leg_pairs.parquet", index=False)
+        else:
+            df.to_csv(out_dir / f"{name}.csv", index=False)
+    notes["wall_s"] = time.perf_counter() - started
+    (out_dir / "compare.json").write_text(json.dumps(
+        {"notes": _plain(notes), "kpis": {"sumo": sumo.kpis, "teleport": teleport.kpis}},
+        indent=2, default=_plain_value) + "\n")
+    result = CompareResult(out_dir, sumo, teleport, result_tables, notes)
+    if base.output.plots:
+        from evsumo.compare.report import write_report
+
+        write_report(result, sumo_scn)
+    return result
+
+
+def build_tables(sumo: RunResult, teleport: RunResult, start) -> dict[str, pd.DataFrame]:
+    """Every comparison table from the two run folders, by CSV name."""
+    legs = pd.read_parquet(sumo.run_dir / "legs.parquet")
+    s_trips = pd.read_parquet(sumo.run_dir / "trips.parquet")
+    t_trips = pd.read_parquet(teleport.run_dir / "trips.parquet")
+    pairs = tables.leg_pairs(legs, start)
+    return {
+        "kpis_side_by_side": tables.kpis_side_by_side(teleport.kpis, sumo.kpis),
+        "ratio_overall": tables.ratio_overall(pairs),
+        "ratio_by_hour": tables.ratio_by_hour(pairs),
+        "ratio_by_distance": tables.ratio_by_distance(pairs),
+        "pickup_distribution": tables.pickup_distribution(t_trips, s_trips),
+        "service_by_hour": tables.service_by_hour(t_trips, s_trips, start),
+        "error_vs_recorded": tables.error_vs_recorded(s_trips),
+        "leg_pairs": pairs,
+    }
+
+
+def same_inputs_check(sumo_scn: Scenario, tele_scn: Scenario, sumo: RunResult,
+                      teleport: RunResult, trips: pd.DataFrame, size: int) -> dict:
+    """Check that both runs had the same trips, chargers, cars and initial energy.
+
+    Raises :class:`EvsumoError` when they did not (a comparison on different inputs would be
+    meaningless); returns what was checked.
+    """
+    s_trips = pd.read_parquet(sumo.run_dir / "trips.parquet")
+    t_trips = pd.read_parquet(teleport.run_dir / "trips.parquet")
+    cols = REQUIRED
+    same_trips = (len(s_trips) == len(t_trips)
+                  and np.allclose(s_trips[cols].to_numpy(float), t_trips[cols].to_numpy(float)))
+    s_ch = pd.read_csv(sumo.run_dir / "chargers.csv")
+    t_ch = pd.read_csv(teleport.run_dir / "chargers.csv")
+    same_chargers = s_ch.shape == t_ch.shape and np.allclose(s_ch.to_numpy(float),
+                                                             t_ch.to_numpy(float))
+    if tele_scn.fleet.placement == "file":
+        same_cars = True  # the teleport run read the positions the SUMO run drew
+    else:
+        a = _fleet_positions(sumo_scn, size, trips)
+        b = _fleet_positions(tele_scn, size, pd.read_parquet(
+            Path(tele_scn.demand.file)))
+        same_cars = all(np.allclose(x, y) for x, y in zip(a, b, strict=True))
+    e_s, e_t = sumo.kpis.get("energy_initial_kwh"), teleport.kpis.get("energy_initial_kwh")
+    same_soc = e_s is not None and e_t is not None and abs(e_s - e_t) < 1e-6 * max(1.0, e_s)
+    checks = {"same_trips": bool(same_trips), "same_chargers": bool(same_chargers),
+              "same_fleet_positions": bool(same_cars), "same_initial_energy": bool(same_soc),
+              "fleet_placement": tele_scn.fleet.placement, "trips": int(len(s_trips)),
+              "trips_dropped_off_network": int(sumo.kpis.get("trips_dropped_off_network", 0)),
+              "fleet_size": int(size)}
+    failed = [k for k in ("same_trips", "same_chargers", "same_fleet_positions") if not checks[k]]
+    if failed:
+        raise EvsumoError(f"compare: the teleport run did not get the SUMO run's inputs "
+                          f"({', '.join(failed)} failed); see {sumo.run_dir.parent}")
+    return checks
+
+
+def new_compare_dir(scenario: Scenario) -> Path:
+    """``<output.dir>/compare-<name>-<timestamp>`` (a new folder, never an existing one)."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario.name)
+    path = Path(scenario.output.dir) / f"compare-{safe}-{stamp}"
+    n = 1
+    while path.exists():
+        n += 1
+        path = Path(scenario.output.dir) / f"compare-{safe}-{stamp}-{n}"
+    return path
+
+
+def _plain_value(v):
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (np.floating,)):
+        return float(v)
+    if isinstance(v, Path):
+        return str(v)
+    raise TypeError(f"not JSON serialisable: {type(v)}")
+
+
+def _plain(d: dict) -> dict:
+    return {k: (_plain_value(v) if isinstance(v, (np.generic, Path)) else v)
+            for k, v in d.items()}

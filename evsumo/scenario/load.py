@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 import tomllib
 import typing
@@ -90,7 +91,7 @@ def _cross_checks(s: Scenario) -> None:
     if s.fleet.size == 0 and not s.fleet.size_from_demand:
         raise EvsumoError("scenario key fleet.size: must be >= 1 (or set fleet.size_from_demand)")
     sched = s.charging.schedule
-    if not sched or sched[0][0] != 0 or any(b[0] <= a[0] for a, b in zip(sched, sched[1:], strict=False)):
+    if not sched or sched[0][0] != 0 or any(b[0] <= a[0] for a, b in itertools.pairwise(sched)):
         raise EvsumoError("scenario key charging.schedule: hours must start at 0 and increase")
     if any(not (0 <= c <= 1) or not (0 <= h < 24) for h, c in sched):
         raise EvsumoError("scenario key charging.schedule: hours in [0, 24), values in [0, 1]")
@@ -185,6 +186,14 @@ def write_scenario(scenario: Scenario, path: Path) -> None:
     path.write_text(tomli_w.dumps(scenario_to_dict(scenario)))
 
 
+def _toml_value(value) -> str:
+    """A default as it would be written in a scenario file."""
+    if isinstance(value, tuple):
+        value = [list(v) if isinstance(v, tuple) else v for v in value]
+    text = " ".join(tomli_w.dumps({"v": value}).split("=", 1)[1].split())
+    return text.replace("[ ", "[").replace(", ]", "]").replace(",]", "]")
+
+
 def fields_table() -> list[tuple[str, str, str]]:
     """``(key, default, doc)`` for every scenario field, for docs and ``--help``."""
     rows = []
@@ -193,7 +202,7 @@ def fields_table() -> list[tuple[str, str, str]]:
             continue
         if f.name in SECTIONS:
             for g in dataclasses.fields(SECTIONS[f.name]):
-                rows.append((f"{f.name}.{g.name}", repr(g.default), g.metadata["doc"]))
+                rows.append((f"{f.name}.{g.name}", _toml_value(g.default), g.metadata["doc"]))
         else:
-            rows.append((f.name, repr(f.default), f.metadata["doc"]))
+            rows.append((f.name, _toml_value(f.default), f.metadata["doc"]))
     return rows

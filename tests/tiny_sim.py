@@ -68,7 +68,7 @@ def prepared_sim(path, overrides: Iterable[str] = ()) -> Simulation:
     scenario = load_scenario(path, overrides)
     rng = setup.rng_streams(scenario.seed)
     policies = setup.build_policies(scenario, rng["matching"])
-    trips = load_demand(scenario, rng["demand"])
+    trips, _ = load_demand(scenario, rng["demand"])
     env = simpy.Environment()
     travel = make_travel(scenario, seed=int(rng["travel"].integers(2**31 - 1)))
     travel.start(env)

@@ -1,0 +1,76 @@
+"""Same scenario + seed ⇒ the same event log, whatever else ran in the process before."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from tiny_sim import prepared_sim
+
+from evsumo.engine.run import run_scenario
+from evsumo.scenario import load_scenario
+
+QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
+SHORT = ["duration_h=2", "output.plots=false"]
+# fractional d and adaptive d both draw on the matching random stream
+FRACTIONAL = ["matching.d=2.5"]
+ADAPTIVE = ["matching.policy='adaptive_d'", "matching.adaptive_window=40",
+            "matching.available='idle_charging_waiting_driving'"]
+TABLES = ["events", "trips", "legs", "charging_sessions", "timeseries"]
+
+
+def table_hash(df: pd.DataFrame) -> str:
+    return hashlib.sha256(df.to_csv(index=False).encode()).hexdigest()
+
+
+def run_hashes(tmp_path: Path, tag: str, *overrides: str) -> dict[str, str]:
+    scenario = load_scenario(QUICK, [*SHORT, *overrides])
+    out = tmp_path / tag
+    run_scenario(scenario, out=out, progress=False)
+    hashes = {t: table_hash(pd.read_parquet(out / f"{t}.parquet")) for t in TABLES}
+    kpis = json.loads((out / "kpis.json").read_text())
+    kpis.pop("wall_s")
+    hashes["kpis"] = hashlib.sha256(json.dumps(kpis, sort_keys=True).encode()).hexdigest()
+    return hashes
+
+
+@pytest.mark.parametrize("policy", [[], FRACTIONAL, ADAPTIVE], ids=["power3", "d2.5", "adaptive"])
+def test_same_seed_same_outputs(tmp_path, policy):
+    first = run_hashes(tmp_path, "a", "seed=5", *policy)
+    second = run_hashes(tmp_path, "b", "seed=5", *policy)
+    assert first == second
+
+
+def test_another_seed_another_event_log(tmp_path):
+    one = run_hashes(tmp_path, "a", "seed=5")
+    other = run_hashes(tmp_path, "b", "seed=6")
+    assert one["events"] != other["events"]
+    assert one["trips"] != other["trips"]
+
+
+def test_fractional_d_draws_follow_the_seed(tmp_path):
+    # the demand does not depend on d: only the matching stream can make these differ
+    base = run_hashes(tmp_path, "a", "seed=5", *FRACTIONAL)
+    integer = run_hashes(tmp_path, "b", "seed=5", "matching.d=2")
+    assert base["events"] != integer["events"]
+
+
+def test_runs_in_one_process_do_not_leak_into_each_other(tmp_path):
+    alone = run_hashes(tmp_path, "a", "seed=5", *ADAPTIVE)
+    run_hashes(tmp_path, "b", "seed=9", *FRACTIONAL, "charging.threshold='night'")
+    run_hashes(tmp_path, "c", "seed=5", "matching.policy='closest'")
+    again = run_hashes(tmp_path, "d", "seed=5", *ADAPTIVE)
+    assert alone == again
+
+
+def test_a_hand_built_simulation_matches_run_scenario(tmp_path):
+    """tiny_sim.prepared_sim builds what run_scenario builds (the engine tests rely on it)."""
+    scenario = load_scenario(QUICK, [*SHORT, "seed=5"])
+    run_scenario(scenario, out=tmp_path, progress=False)
+    written = pd.read_parquet(tmp_path / "events.parquet")
+    sim = prepared_sim(QUICK, [*SHORT, "seed=5"])
+    sim.run(scenario.duration_s, scenario.output.timeseries_step_s)
+    assert table_hash(sim.rec.event_table()) == table_hash(written)

@@ -113,7 +113,20 @@ class SumoTravel(TravelModel):
         name = str(scenario.resolve(s.net)) if is_file else s.net
         net = resolve_net(name, scenario.data_dir)
         bg_file = scenario.resolve(s.background_file) if s.background_file else None
-        background = BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)
+        profile = None
+        if bg_file is None and s.background_rate_per_h == 0 and not is_file:
+            from evsumo.network.traffic import load_profile  # the calibrated level, if any
+
+            profile = load_profile(name, net)
+        if profile is not None:
+            start_h = scenario.start.hour + scenario.start.minute / 60.0
+            background = BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h, start_h,
+                                           source=str(profile.path))
+            print(f"note: background traffic from {profile.path} (calibrated per hour, "
+                  f"{min(profile.rate_per_h):,.0f}-{max(profile.rate_per_h):,.0f} veh/h); "
+                  f"set sumo.background_rate_per_h to override")
+        else:
+            background = BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)
         return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
                    snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs, background=background,
                    extra_args=s.extra_args, seed=seed)
@@ -305,6 +318,7 @@ class SumoTravel(TravelModel):
                 "snap_points": sum(r.points for r in self._snap_reports),
                 "snap_dropped": dropped,
                 "background_inserted": self.background.inserted,
+                "background_profile": self.background.source,
                 "sumo_dead": self._dead}
 
     # ------------------------------------------------------------------ internals

@@ -2,11 +2,13 @@
 
 Two sources, usable together: a SUMO route/trip file handed to SUMO as it is, and random
 trips at a rate (Poisson per step) between drivable edges chosen in proportion to their length.
-Off by default.
+The rate is one constant, or a 24-value profile by local hour of day (a calibrated
+``networks/NAME/traffic.toml``, :mod:`evsumo.network.traffic`). Off by default.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -19,13 +21,27 @@ BACKGROUND_TYPE = "evsumo_background"
 class BackgroundTraffic:
     """Inserts non-fleet cars; the co-simulation calls :meth:`step` before every SUMO step."""
 
-    def __init__(self, route_file: Path | None = None, rate_per_h: float = 0.0, seed: int = 0):
+    def __init__(self, route_file: Path | None = None, rate_per_h: float = 0.0, seed: int = 0,
+                 hourly_rate_per_h: Sequence[float] | None = None, start_hour: float = 0.0,
+                 source: str = ""):
+        """``hourly_rate_per_h`` (24 values, local hours 0-23) replaces ``rate_per_h``;
+        SUMO time 0 is local hour ``start_hour``; ``source`` says where the profile is from."""
         if route_file is not None and not route_file.is_file():
             raise EvsumoError(f"background traffic file not found: {route_file}")
         if rate_per_h < 0:
             raise EvsumoError(f"background traffic rate must be >= 0, got {rate_per_h}")
+        if hourly_rate_per_h is not None:
+            hourly = tuple(float(r) for r in hourly_rate_per_h)
+            if len(hourly) != 24 or min(hourly) < 0:
+                raise EvsumoError("background traffic profile needs 24 rates >= 0 "
+                                  f"(hours 0-23), got {len(hourly)}")
+        else:
+            hourly = None
         self.route_file = route_file
         self.rate_per_h = float(rate_per_h)
+        self.hourly_rate_per_h = hourly
+        self.start_s = float(start_hour) * 3600.0
+        self.source = source
         self._rng = np.random.default_rng(seed)
         self._edges: np.ndarray | None = None
         self._weights: np.ndarray | None = None
@@ -35,7 +51,15 @@ class BackgroundTraffic:
     @property
     def active(self) -> bool:
         """True when any background traffic is configured."""
-        return self.route_file is not None or self.rate_per_h > 0
+        return (self.route_file is not None or self.rate_per_h > 0
+                or bool(self.hourly_rate_per_h and max(self.hourly_rate_per_h) > 0))
+
+    def rate_at(self, sumo_time_s: float) -> float:
+        """Random trips per hour at SUMO time ``sumo_time_s`` (the profile's hour, if any)."""
+        if self.hourly_rate_per_h is None:
+            return self.rate_per_h
+        hour = int((self.start_s + sumo_time_s) // 3600) % 24
+        return self.hourly_rate_per_h[hour]
 
     def sumo_args(self) -> list[str]:
         """Command-line arguments for SUMO (the route file, if any)."""
@@ -48,9 +72,12 @@ class BackgroundTraffic:
 
     def step(self, sumo, step_s: float, errors: tuple) -> None:
         """Insert this step's random trips through the ``sumo`` (libsumo/traci) module."""
-        if self.rate_per_h <= 0 or self._edges is None:
+        if self._edges is None:
             return
-        count = self._rng.poisson(self.rate_per_h * step_s / 3600.0)
+        rate = self.rate_at(sumo.simulation.getTime())
+        if rate <= 0:
+            return
+        count = self._rng.poisson(rate * step_s / 3600.0)
         if not count:
             return
         pairs = self._rng.choice(len(self._edges), size=(count, 2), p=self._weights)

@@ -1,0 +1,114 @@
+"""``evsumo compare`` and ``calibrate-traffic`` (attachable as ``net calibrate-traffic``)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+COMPARE_EPILOG = """\
+The SUMO run goes first (it snaps trips and chargers onto the roads); the teleport run replays
+its trips, chargers and fleet with the same seed. Folder: sumo/, teleport/, inputs/, the tables
+as CSV (kpis_side_by_side, ratio_overall, ratio_by_hour, ratio_by_distance,
+pickup_distribution, service_by_hour, error_vs_recorded), leg_pairs.parquet, compare.json, PNGs
+and report.html (self-contained). A calibrated background-traffic profile beside the network
+(networks/NAME/traffic.toml, `evsumo net calibrate-traffic`) is used when present.
+"""
+
+
+def register(subparsers) -> None:
+    """Add ``compare`` and a top-level ``calibrate-traffic`` to the evsumo command line."""
+    p = subparsers.add_parser(
+        "compare", help="one scenario in teleport and in SUMO mode, reported side by side",
+        description="Run a scenario in SUMO mode and in teleport mode on identical trips, "
+        "chargers, fleet, policies and seed; write the tables and an HTML report.",
+        epilog=COMPARE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in defaults)")
+    p.add_argument("--net", help="SUMO network name or .net.xml path (default: sumo.net)")
+    p.add_argument("--sumo-mode", choices=["meso", "micro"], help="SUMO model (default meso)")
+    p.add_argument("--seed", type=int, help="random seed")
+    p.add_argument("--hours", type=float, help="simulated hours")
+    p.add_argument("--fleet-size", type=int, help="number of EVs")
+    p.add_argument("--chargers", type=int, help="number of charging stations")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any scenario key (repeatable), as in `evsumo run`")
+    p.add_argument("--out", help="folder to write (default: <output.dir>/compare-NAME-TIME)")
+    p.add_argument("--progress", action="store_true", help="progress bars for both runs")
+    p.set_defaults(func=_cmd_compare)
+    add_calibrate_traffic_parser(subparsers, "calibrate-traffic")
+
+
+def add_calibrate_traffic_parser(subparsers, name: str = "calibrate-traffic") -> None:
+    """Add the background-traffic calibration command (e.g. to ``evsumo net``'s sub-parsers)."""
+    p = subparsers.add_parser(
+        name, help="fit background traffic per hour so SUMO taxi speeds match the TLC's",
+        description="Per hour of day, bisect the random background-traffic rate so that the "
+        "median speed of probe taxi trips in SUMO matches the TLC sample's median trip speed "
+        "for that hour (within --tolerance); write networks/NAME/traffic.toml, which `run` and "
+        "`compare` then use for sumo.background_rate_per_h.")
+    p.add_argument("name", help="network name under networks/ (e.g. manhattan)")
+    p.add_argument("--trips", required=True, metavar="SAMPLE",
+                   help="TLC trip file (Parquet/CSV; relative paths against $EVSUMO_DATA)")
+    p.add_argument("--hours", default="all", help="hours of day to fit, e.g. 0-23 or 7,8,17 "
+                   "(default all; others interpolated)")
+    p.add_argument("--tolerance", type=float, default=0.10, help="relative speed tolerance")
+    p.add_argument("--probes", type=int, default=300, help="probe taxi trips per probe run")
+    p.add_argument("--iterations", type=int, default=5, help="bisection steps per hour")
+    p.add_argument("--max-rate", type=float, default=18000.0,
+                   help="upper bound of the background rate, vehicles/h")
+    p.add_argument("--time-budget-min", type=float, default=20.0,
+                   help="stop fitting new hours after this many minutes")
+    p.add_argument("--networks", type=Path, metavar="DIR", help="folder of regions")
+    p.add_argument("--seed", type=int, default=1)
+    p.set_defaults(func=_cmd_calibrate_traffic)
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    out = []
+    if args.sumo_mode:
+        out.append(f"sumo.mode={args.sumo_mode!r}")
+        if args.sumo_mode == "micro":
+            out.append("sumo.step_s=1.0")
+    for key, value in (("seed", args.seed), ("duration_h", args.hours),
+                       ("fleet.size", args.fleet_size), ("chargers.count", args.chargers)):
+        if value is not None:
+            out.append(f"{key}={value}")
+    if args.fleet_size is not None:
+        out.append("fleet.size_from_demand=false")
+    if not args.progress:
+        out.append("output.progress=false")
+    return out + list(args.set)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from evsumo.compare import run_compare
+
+    result = run_compare(args.scenario, _overrides(args), net=args.net, out=args.out,
+                         progress=args.progress)
+    t = result.tables
+    print(f"{result.notes['scenario']}: {result.notes['trips']:,} trips, "
+          f"{result.notes['fleet_size']:,} cars, net {result.notes['net']}; background "
+          f"traffic: {result.notes.get('traffic') or 'none'}")
+    kp = t["kpis_side_by_side"][["label", "teleport", "sumo", "sumo_minus_teleport"]]
+    print(kp.to_string(index=False, float_format=lambda v: f"{v:,.2f}"))
+    print("\nleg time SUMO / teleport:")
+    cols = ["legs", "ratio_median", "ratio_of_means", "ratio_p10", "ratio_p90"]
+    print(t["ratio_overall"][["legs_of", *cols]].to_string(
+        index=False, float_format=lambda v: f"{v:.3f}"))
+    if len(t["error_vs_recorded"]):
+        print("\nerror against recorded TLC trips:")
+        print(t["error_vs_recorded"].to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    print(f"\nreport: {result.out_dir / 'report.html'}")
+    return 0
+
+
+def _cmd_calibrate_traffic(args: argparse.Namespace) -> int:
+    from evsumo.network.traffic import calibrate_traffic, parse_hours
+
+    result = calibrate_traffic(args.name, args.trips, hours=parse_hours(args.hours),
+                               tolerance=args.tolerance, probes=args.probes,
+                               iterations=args.iterations, max_rate=args.max_rate,
+                               budget_s=args.time_budget_min * 60.0, root=args.networks,
+                               seed=args.seed, log=print)
+    print(result.summary())
+    print(f"written: {result.path}")
+    return 0

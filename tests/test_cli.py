@@ -1,0 +1,183 @@
+"""The command line: a quick run writes its folder, help covers every flag, errors are one line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from evsumo.cli import build_parser, main
+from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
+from evsumo.scenario import load_scenario
+from evsumo.scenario.load import fields_table
+
+QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
+RUN_FILES = ["scenario.toml", "events.parquet", "legs.parquet", "trips.parquet",
+             "charging_sessions.parquet", "timeseries.parquet", "timeseries.csv", "kpis.json"]
+PLOTS = ["fleet_states.png", "pickup_times.png", "chargers.png"]
+
+
+def run_args(out: Path, *extra: str) -> list[str]:
+    return ["run", str(QUICK), "--hours", "1", "--no-progress", "--out", str(out), *extra]
+
+
+# -- run --------------------------------------------------------------------------------------
+
+def test_quick_run_writes_the_run_folder(tmp_path, capsys):
+    out = tmp_path / "quick"
+    assert main(run_args(out)) == 0
+    stdout, _ = capsys.readouterr()
+    for name in RUN_FILES + PLOTS:
+        assert (out / name).is_file(), name
+        assert (out / name).stat().st_size > 0, name
+    kpis = json.loads((out / "kpis.json").read_text())
+    assert load_scenario(out / "scenario.toml").duration_h == 1.0
+    trips = pd.read_parquet(out / "trips.parquet")
+    assert len(trips) == kpis["requests"] > 0
+    assert trips["request_time_s"].max() < 3600.0
+    assert f"{kpis['requests']:,} requests" in stdout
+    assert "Service level" in stdout and f"results: {out}" in stdout
+
+
+def test_flags_become_scenario_values_and_set_comes_last(tmp_path, capsys):
+    out = tmp_path / "flags"
+    code = main(run_args(out, "--seed", "3", "--fleet-size", "30", "--chargers", "4",
+                         "--matching", "closest_available", "--d", "2", "--no-plots",
+                         "--set", "charging.alpha=0", "--set", "fleet.size=40"))
+    assert code == 0
+    s = load_scenario(out / "scenario.toml")
+    assert (s.seed, s.fleet.size, s.chargers.count) == (3, 40, 4)
+    assert (s.matching.policy, s.matching.d, s.charging.alpha) == ("closest_available", 2.0, 0.0)
+    assert s.output.plots is False
+    assert not any((out / name).exists() for name in PLOTS)
+    assert json.loads((out / "kpis.json").read_text())["fleet_size"] == 40
+
+
+# -- help and listings ------------------------------------------------------------------------
+
+DOCUMENTED_RUN_FLAGS = ["--travel", "--net", "--sumo-mode", "--gui", "--sumo-output", "--seed",
+                        "--fleet-size", "--chargers", "--hours", "--matching", "--d", "--set",
+                        "--out", "--no-progress", "--no-plots"]
+
+
+def run_parser_flags() -> list[str]:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    return [o for a in sub.choices["run"]._actions for o in a.option_strings
+            if o.startswith("--")]
+
+
+def test_run_help_mentions_every_flag(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["run", "--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
+    for flag in set(DOCUMENTED_RUN_FLAGS) | set(run_parser_flags()):
+        assert flag in text, flag
+    assert "--set KEY=VALUE" in text
+
+
+def test_top_level_help_lists_the_commands(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
+    for command in ("run", "policies", "scenario"):
+        assert command in text
+
+
+def test_no_command_prints_help_and_fails(capsys):
+    assert main([]) == 2
+    assert "usage" in capsys.readouterr().out
+
+
+def test_policies_lists_the_built_ins(capsys):
+    assert main(["policies"]) == 0
+    text = capsys.readouterr().out
+    lines = dict(line.split(": ", 1) for line in text.strip().splitlines())
+    expected = {
+        "matching.available": {"idle", "idle_charging_waiting", "idle_charging_waiting_driving",
+                               "charging_min_time"},
+        "matching.policy": {"closest", "closest_available", "power_of_d", "adaptive_d"},
+        "charging.threshold": {"always", "night", "schedule"},
+        "charging.charger_choice": {"closest_available", "power_of_d"},
+    }
+    registries = {"matching.available": AVAILABLE_SETS, "matching.policy": SELECTORS,
+                  "charging.threshold": THRESHOLDS, "charging.charger_choice": CHARGER_CHOICES}
+    for key, names in expected.items():
+        listed = set(lines[key].split(", "))
+        assert names <= listed, key
+        assert listed == set(registries[key].names()), key
+
+
+def test_scenario_fields_lists_every_key(capsys):
+    assert main(["scenario", "fields"]) == 0
+    text = capsys.readouterr().out
+    for key, _, _ in fields_table():
+        assert key in text
+
+
+# -- errors: exit code 2, one readable line on stderr -----------------------------------------
+
+HEADER = "request_time_s,pickup_lat,pickup_lon,dropoff_lat,dropoff_lon\n"
+TRIP_FILES = {
+    "missing_column": ("request_time_s,pickup_lat,pickup_lon,dropoff_lat\n10,40.75,-73.98,40.76\n",
+                       "dropoff_lon"),
+    "empty": ("", "empty"),
+    "header_only": (HEADER, "no trips"),
+    "nan": (HEADER + "10,40.75,-73.98,,-73.97\n", "dropoff_lat"),
+    "malformed": (HEADER + "10,40.75,-73.98,40.76,-73.97,7,8\n\"oops\n", "trips.csv"),
+}
+
+
+def assert_one_line_error(capsys, code: int, *needles: str) -> str:
+    out, err = capsys.readouterr()
+    assert code == 2
+    assert "Traceback" not in err and "Traceback" not in out
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("evsumo: error: ")
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+    return lines[0]
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--matching", "nearest_please"], "nearest_please"),
+    (["--set", "charging.charger_choice=random"], "random"),
+    (["--fleet-size", "-3"], "fleet.size"),
+    (["--hours", "0"], "duration_h"),
+    (["--d", "0.5"], "matching.d"),
+    (["--set", "fleet.sise=3"], "fleet.sise"),
+    (["--set", "fleet.size=many"], "fleet.size"),
+    (["--set", "charging.interruption=maybe"], "charging.interruption"),
+    (["--set", "charging.alpha=2"], "charging.alpha"),
+    (["--set", "fleet.size"], "fleet.size"),
+], ids=lambda v: " ".join(v) if isinstance(v, list) else v)
+def test_bad_options_fail_with_one_line(tmp_path, capsys, extra, needle):
+    code = main(run_args(tmp_path / "run", *extra))
+    assert_one_line_error(capsys, code, needle)
+
+
+def test_missing_scenario_file(tmp_path, capsys):
+    code = main(["run", str(tmp_path / "nope.toml"), "--no-progress"])
+    assert_one_line_error(capsys, code, "nope.toml")
+
+
+@pytest.mark.parametrize("name", list(TRIP_FILES))
+def test_bad_trip_files_fail_with_one_line(tmp_path, capsys, name):
+    text, needle = TRIP_FILES[name]
+    (tmp_path / "trips.csv").write_text(text)
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[demand]\nsource = "file"\nfile = "trips.csv"\n')
+    code = main(["run", str(scenario), "--no-progress", "--out", str(tmp_path / "run")])
+    assert_one_line_error(capsys, code, "trips.csv", needle)
+
+
+def test_argparse_errors_exit_2_without_traceback(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["run", str(QUICK), "--hours", "soon"])
+    assert info.value.code == 2
+    assert "Traceback" not in capsys.readouterr().err

@@ -224,6 +224,7 @@ class Simulation:
                               & ~self._stranded)
         if cars.size == 0:
             return
+        cars = cars[np.argsort(f.soc[cars], kind="stable")]   # the emptiest batteries first
         capacity = charger_capacity(ch, cfg.alpha)
         while cars.size and capacity.any():
             # At most sum(capacity) cars can be placed; choosing for more is wasted work.

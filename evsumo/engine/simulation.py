@@ -160,9 +160,16 @@ class Simulation:
         self.start_trip(chosen, trip)
 
     def _positions_now(self, cars: np.ndarray):
-        """Position and SoC of candidate cars now; cars driving to a charger are mid-leg."""
+        """Position and SoC of candidate cars now; cars driving to a charger are mid-leg, and
+        charging cars hold what they charged so far (as interrupting them would credit)."""
         f = self.fleet
         lat, lon, soc = f.lat[cars], f.lon[cars], f.soc[cars]
+        plugged = np.flatnonzero(f.state[cars] == CHARGING)
+        if plugged.size:
+            c = cars[plugged]
+            kwh = np.minimum(f.charge_kw * (self.env.now - f.charge_start_s[c]) / 3600.0,
+                             (self.charge_cfg.target_soc - f.soc[c]) * f.battery_kwh)
+            soc[plugged] = np.minimum(1.0, soc[plugged] + np.maximum(kwh, 0.0) / f.battery_kwh)
         moving = np.flatnonzero(f.state[cars] == TO_CHARGER)
         for i in moving.tolist():
             car = int(cars[i])

@@ -300,3 +300,41 @@ def test_adaptive_d_selects_with_the_current_d():
     assert sel.select(cand) == 1
     feed(sel, idle_fleet(20, 0.9), 1, matched=False)
     assert sel.d == 3 and sel.select(cand) == 2
+
+
+# -- the SoC a candidate is ranked with -------------------------------------------------------
+
+def charging_for_two_hours(*overrides: str):
+    """Car 0 has charged from SoC 0.05 for two hours; car 1 idles farther away at SoC 0.6."""
+    station = (LAT0 + 0.002, LON0)
+    cars = [(*station, 0.05), (LAT0 + 0.01, LON0, 0.6)]
+    # a long trip: more than SoC 0.05 holds, less than what car 0 holds after two hours
+    trip = (0.0, LAT0, LON0, LAT0 + 0.15, LON0)
+    sim = tiny_sim(cars, [station], [trip], overrides)
+    sim.drive_to_charger(0, 0)
+    sim.env.run(until=2 * 3600)
+    assert sim.fleet.state[0] == S.CHARGING
+    return sim
+
+
+def soc_now(sim, car: int) -> float:
+    f = sim.fleet
+    return float(f.soc[car] + f.charge_kw * (sim.env.now - f.charge_start_s[car]) / 3600.0
+                 / f.battery_kwh)
+
+
+def test_a_charging_car_is_matched_with_the_soc_it_has_now():
+    sim = charging_for_two_hours("matching.policy='closest'")
+    expected = soc_now(sim, 0)
+    need = (sim.demand.trip_mi[0] + sim.demand.reserve_mi[0]) * sim.fleet.kwh_per_mi
+    assert 0.05 * sim.fleet.battery_kwh < need < expected * sim.fleet.battery_kwh
+    sim.match(0)
+    assert sim.rec.trip_car[0] == 0
+    assert sim.fleet.soc[0] == pytest.approx(expected)
+
+
+def test_power_of_d_ranks_a_charging_car_by_its_soc_now():
+    sim = charging_for_two_hours("matching.policy='power_of_d'", "matching.d=2")
+    assert soc_now(sim, 0) > sim.fleet.soc[1]
+    sim.match(0)
+    assert sim.rec.trip_car[0] == 0

@@ -196,3 +196,22 @@ def test_a_request_interrupts_a_charge_during_a_run():
     f = sim.fleet
     assert f.initial_kwh[0] + f.charged_kwh[0] - f.consumed_kwh[0] == pytest.approx(
         f.soc[0] * f.battery_kwh, abs=1e-9)
+
+
+def test_interrupt_at_the_instant_the_charge_ends():
+    """Dispatched at the very instant its charge completes: full energy, credited once."""
+    sim = tiny_sim([(*STATION, 0.6)], [STATION], [TRIP])
+    f = sim.fleet
+    sim.drive_to_charger(0, 0)
+    sim.env.run(until=1.0)
+    kwh = (sim.scenario.charging.target_soc - 0.6) * f.battery_kwh
+    sim.env.run(until=f.charge_start_s[0] + kwh / f.charge_kw * 3600)
+    sim.start_trip(0, 0)
+    sim.env.run(until=10 * 3600)
+    assert len(sim.rec.sessions) == 1
+    assert sim.rec.sessions[0][5] == pytest.approx(kwh)
+    assert f.charged_kwh[0] == pytest.approx(kwh)
+    assert sim.chargers.occupancy[0] == 0
+    assert car_states(sim, 0).count("IDLE") == 2   # after the charge, after the trip
+    assert f.initial_kwh[0] + f.charged_kwh[0] - f.consumed_kwh[0] == pytest.approx(
+        f.soc[0] * f.battery_kwh, abs=1e-9)

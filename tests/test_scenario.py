@@ -160,11 +160,11 @@ def test_bad_scenario_files_name_the_file(tmp_path):
     ("matching.policy", "nearest_please"), ("matching.available", "everyone"),
     ("charging.threshold", "sometimes"), ("charging.charger_choice", "random"),
 ])
-def test_unknown_policy_names_are_reported_with_the_known_ones(tmp_path, key, value):
-    s = load_scenario(QUICK, [f"{key}='{value}'", "duration_h=0.2"])
+def test_unknown_policy_names_are_reported_with_the_known_ones(key, value):
     with pytest.raises(EvsumoError) as info:
-        run_scenario(s, out=tmp_path / "run", progress=False)
-    assert value in str(info.value) and "known:" in str(info.value)
+        load_scenario(QUICK, [f"{key}='{value}'"])
+    message = str(info.value)
+    assert key in message and value in message and "known:" in message
 
 
 # -- bad trip files: EvsumoError naming the file and the problem ------------------------------
@@ -228,3 +228,10 @@ def test_a_good_trip_file_runs(tmp_path):
                           out=tmp_path / "run", progress=False)
     assert result.kpis["requests"] == 2
     assert result.kpis["completed"] + result.kpis["reneged"] == 2
+
+
+@pytest.mark.parametrize("override", ["fleet.size='12'", "duration_h='2'", "charging.alpha='0.5'"])
+def test_numbers_written_as_strings_are_rejected(override):
+    key = override.split("=")[0]
+    with pytest.raises(EvsumoError, match=key):
+        load_scenario(QUICK, [override])

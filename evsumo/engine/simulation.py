@@ -166,10 +166,7 @@ class Simulation:
         lat, lon, soc = f.lat[cars], f.lon[cars], f.soc[cars]
         plugged = np.flatnonzero(f.state[cars] == CHARGING)
         if plugged.size:
-            c = cars[plugged]
-            kwh = np.minimum(f.charge_kw * (self.env.now - f.charge_start_s[c]) / 3600.0,
-                             (self.charge_cfg.target_soc - f.soc[c]) * f.battery_kwh)
-            soc[plugged] = np.minimum(1.0, soc[plugged] + np.maximum(kwh, 0.0) / f.battery_kwh)
+            soc[plugged] += self._charged_kwh(cars[plugged]) / f.battery_kwh
         moving = np.flatnonzero(f.state[cars] == TO_CHARGER)
         for i in moving.tolist():
             car = int(cars[i])
@@ -177,6 +174,13 @@ class Simulation:
             lat[i], lon[i] = now.lat, now.lon
             soc[i] -= now.distance_mi * f.kwh_per_mi / f.battery_kwh
         return lat, lon, soc
+
+    def _charged_kwh(self, cars):
+        """Energy plugged-in cars have taken so far: rate × time plugged, up to the target."""
+        f = self.fleet
+        kwh = np.minimum(f.charge_kw * (self.env.now - f.charge_start_s[cars]) / 3600.0,
+                         (self.charge_cfg.target_soc - f.soc[cars]) * f.battery_kwh)
+        return np.maximum(kwh, 0.0)
 
     # -- Algorithm 1: run trip ------------------------------------------------------------
     def start_trip(self, car: int, trip: int) -> None:
@@ -360,11 +364,8 @@ class Simulation:
                                       0.0, "left_queue"))
             f.charger[car] = -1
         elif state == CHARGING:
-            hours = (self.env.now - f.charge_start_s[car]) / 3600.0
-            kwh = min(f.charge_kw * hours,
-                      (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh)
             f.process[car].interrupt()
-            self._end_charge(car, charger, max(kwh, 0.0), "interrupted")
+            self._end_charge(car, charger, float(self._charged_kwh(car)), "interrupted")
         self.rec.event(self.env.now, "interrupt", STATE_NAMES[state], car, -1, charger,
                        float(f.soc[car]), float(f.lat[car]), float(f.lon[car]))
         self._set_state(car, IDLE, charger=charger)
@@ -373,12 +374,15 @@ class Simulation:
 
     # -- time series and the run ----------------------------------------------------------
     def sampler(self, step_s: float, progress=None):
-        """Sample cars per state, average SoC and charger use every ``step_s``."""
+        """Sample cars per state, average SoC (charging cars as charged so far) and charger
+        use every ``step_s``."""
         f, ch = self.fleet, self.chargers
         while True:
             counts = np.bincount(f.state, minlength=6)
             queued = sum(len(q) for q in ch.queue)
-            self.rec.samples.append((self.env.now, *counts.tolist(), float(f.soc.mean()),
+            plugged = np.flatnonzero(f.state == CHARGING)
+            soc_sum = f.soc.sum() + self._charged_kwh(plugged).sum() / f.battery_kwh
+            self.rec.samples.append((self.env.now, *counts.tolist(), float(soc_sum / f.size),
                                      int(np.count_nonzero(ch.occupancy >= ch.posts)), queued))
             if progress is not None:
                 progress(self.env.now)

@@ -25,11 +25,12 @@ def _coerce(where: str, hint, value):
                 raise TypeError("expected true or false")
             return value
         if hint is int:
-            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or (
+                    isinstance(value, float) and not value.is_integer()):
                 raise TypeError("expected an integer")
             return int(value)
         if hint is float:
-            if isinstance(value, bool):
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise TypeError("expected a number")
             return float(value)
         if hint is str:
@@ -95,6 +96,7 @@ def _cross_checks(s: Scenario) -> None:
         raise EvsumoError("scenario key charging.schedule: hours must start at 0 and increase")
     if any(not (0 <= c <= 1) or not (0 <= h < 24) for h, c in sched):
         raise EvsumoError("scenario key charging.schedule: hours in [0, 24), values in [0, 1]")
+    _check_policy_names(s)
     if s.fleet.placement == "file" and not s.fleet.placement_file:
         raise EvsumoError("scenario key fleet.placement_file: required when placement = 'file'")
     if s.chargers.placement == "file" and not s.chargers.file:
@@ -104,6 +106,20 @@ def _cross_checks(s: Scenario) -> None:
     if s.demand.source in ("tlc", "tlc_synth") and not (s.demand.file or s.demand.files):
         raise EvsumoError(f"scenario key demand.file: required when source = "
                           f"'{s.demand.source}'")
+
+
+def _check_policy_names(s: Scenario) -> None:
+    """Policy names must be registered (built-ins, or user policies imported beforehand)."""
+    from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
+
+    for key, registry, name in [("matching.available", AVAILABLE_SETS, s.matching.available),
+                                ("matching.policy", SELECTORS, s.matching.policy),
+                                ("charging.threshold", THRESHOLDS, s.charging.threshold),
+                                ("charging.charger_choice", CHARGER_CHOICES,
+                                 s.charging.charger_choice)]:
+        if name not in registry.names():
+            raise EvsumoError(f"scenario key {key}: unknown {registry.kind} {name!r} (known: "
+                              f"{', '.join(registry.names())})")
 
 
 def _parse_override(text: str) -> tuple[list[str], object]:

@@ -5,13 +5,17 @@
 Each run is the quick scenario at the paper's scale (2,101 EVs, 270 chargers, ~75k trips/day of
 synthetic demand) for ``--hours`` simulated hours, one seed per run: ~5 s each here. Prints both
 wall times and their ratio; the target on a 2-core machine is jobs 2 <= 0.6 x jobs 1. The
-ratio only means something on an otherwise idle machine: ``--repeat N`` alternates the two N
-times and keeps the best of each, which damps other load coming and going.
+ratio only means something on an otherwise idle machine, so the script first times two pure-Python
+CPU loops serially and in two processes: that ratio is the best any parallel batch can reach on the
+machine at that moment (~0.5 idle, ~1.0 when other jobs take both cores). ``--repeat N`` alternates
+jobs 1 and jobs 2 N times and keeps the best of each, which damps other load coming and going.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import multiprocessing.forkserver
 import os
 import sys
 import tempfile
@@ -19,7 +23,7 @@ import time
 from pathlib import Path
 
 from evsumo.batch.plan import plan_batch
-from evsumo.batch.runner import run_batch
+from evsumo.batch.runner import run_batch, worker_context
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET = 0.6
@@ -38,6 +42,27 @@ duration_h = {hours}
 "matching.d" = 10
 "output.plots" = false
 """
+
+
+def _burn(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i
+    return total
+
+
+def headroom(n: int = 20_000_000) -> float:
+    """Wall time of two CPU-bound loops in two processes over the same two loops in series."""
+    started = time.perf_counter()
+    _burn(n)
+    _burn(n)
+    serial = time.perf_counter() - started
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        pool.map(_burn, [1, 1])  # the workers are up
+        started = time.perf_counter()
+        pool.map(_burn, [n, n])
+        parallel = time.perf_counter() - started
+    return parallel / serial
 
 
 def _timed(grid: Path, out: Path, jobs: int, executor: str = "local") -> float:
@@ -62,7 +87,11 @@ def main() -> int:
                         help="alternate jobs 1 / jobs 2 this many times, keep the best of each")
     parser.add_argument("--ray", action="store_true", help="also time --executor ray --jobs 2")
     args = parser.parse_args()
-    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; two CPU loops in "
+          f"parallel / in series = {headroom():.2f} (the best ratio possible right now)",
+          flush=True)
+    if worker_context().get_start_method() == "forkserver":
+        multiprocessing.forkserver.ensure_running()  # its start-up is not part of jobs 1's time
     with tempfile.TemporaryDirectory(prefix="bench_batch-") as tmp:
         grid = Path(tmp) / "bench.toml"
         grid.write_text(GRID.format(base=ROOT / "scenarios" / "quick.toml", hours=args.hours,

@@ -102,8 +102,11 @@ def _child(spec: RunSpec, run_dir: Path, conn) -> None:
     conn.close()
 
 
-def _context():
-    """forkserver with the engine preloaded where there is one (Linux, macOS), else spawn."""
+def worker_context():
+    """forkserver with the engine preloaded where there is one (Linux, macOS), else spawn.
+
+    The preload takes effect only if this process's forkserver is not running yet.
+    """
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["evsumo.engine.run", "evsumo.scenario"])
@@ -113,7 +116,7 @@ def _context():
 
 def run_local(tasks: list[Task], jobs: int, report: Report) -> None:
     """Run ``tasks`` in up to ``jobs`` worker processes at a time, one process per run."""
-    ctx = _context()
+    ctx = worker_context()
     queue = list(reversed(tasks))
     running: dict = {}  # result pipe -> (process, spec, run dir, start time)
     try:

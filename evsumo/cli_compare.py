@@ -53,10 +53,10 @@ def add_calibrate_traffic_parser(subparsers, name: str = "calibrate-traffic") ->
     p.add_argument("--tolerance", type=float, default=0.10, help="relative speed tolerance")
     p.add_argument("--probes", type=int, default=300, help="probe taxi trips per probe run")
     p.add_argument("--iterations", type=int, default=5, help="bisection steps per hour")
-    p.add_argument("--max-rate", type=float, default=18000.0,
+    p.add_argument("--max-rate", type=float, default=8000.0,
                    help="upper bound of the background rate, vehicles/h")
-    p.add_argument("--time-budget-min", type=float, default=20.0,
-                   help="stop fitting new hours after this many minutes")
+    p.add_argument("--time-budget-min", type=float, default=15.0,
+                   help="stop verifying hours after this many minutes")
     p.add_argument("--networks", type=Path, metavar="DIR", help="folder of regions")
     p.add_argument("--seed", type=int, default=1)
     p.set_defaults(func=_cmd_calibrate_traffic)

@@ -7,7 +7,7 @@ fresh meso co-simulation through :class:`~evsumo.travel.sumo.SumoTravel` (the sa
 routing and insertion a scenario run uses) with random background trips at *r* per hour, a
 warm-up, then probe taxis driving TLC origin-destination pairs (snapped onto the network); the
 probe speed is the median of driven distance / duration (probes still driving at the deadline
-count as speed 0, so gridlock reads as slow).
+count with their speed so far, so gridlock reads as slow).
 
 The network does not change with the hour, only the OD mix does, so the search is:
 
@@ -182,13 +182,14 @@ def hourly_targets(trips: pd.DataFrame) -> pd.DataFrame:
 
 
 def probe_speed(net_file: Path, rate_per_h: float, od: pd.DataFrame, *, seed: int = 1,
-                warmup_s: float = 1200.0, window_s: float = 900.0, drain_s: float = 1800.0,
+                warmup_s: float = 1200.0, window_s: float = 900.0, drain_s: float = 1200.0,
                 step_s: float = 5.0, mode: str = "meso") -> ProbeResult:
     """Median probe-taxi speed (mph) at background ``rate_per_h`` on ``net_file``.
 
     ``od`` has pickup/dropoff lat/lon of the probe trips (snapped here; off-network pairs are
     skipped). Probes depart uniformly in ``[warmup_s, warmup_s + window_s)``; those still
-    driving ``drain_s`` after the window count as speed 0.
+    driving ``drain_s`` after the window count with their speed so far (distance driven /
+    time since departure), so gridlock reads as slow and long trips are not lost.
     """
     import simpy
 
@@ -211,6 +212,7 @@ def probe_speed(net_file: Path, rate_per_h: float, od: pd.DataFrame, *, seed: in
         rng = np.random.default_rng(seed)
         departs = warmup_s + rng.uniform(0, window_s, ok.size)
         speeds: list[float] = []
+        running: dict[int, object] = {}  # car -> its leg while it drives
         pending = {"n": int(ok.size)}
         finished = env.event()
 
@@ -218,7 +220,9 @@ def probe_speed(net_file: Path, rate_per_h: float, od: pd.DataFrame, *, seed: in
             yield env.timeout(depart)
             origin, dest = (float(o.lat[i]), float(o.lon[i])), (float(d.lat[i]), float(d.lon[i]))
             travel.place(car, *origin)
-            r = yield travel.drive(car, "trip", origin, dest).done
+            leg = running[car] = travel.drive(car, "trip", origin, dest)
+            r = yield leg.done
+            running.pop(car, None)
             if not r.failed and r.duration_s > 0 and r.distance_mi > 0:
                 speeds.append(r.distance_mi / (r.duration_s / 3600.0))
             pending["n"] -= 1
@@ -234,11 +238,15 @@ def probe_speed(net_file: Path, rate_per_h: float, od: pd.DataFrame, *, seed: in
             env.process(probe(car, i, t))
         env.process(deadline())
         env.run(until=finished)
-        unfinished = pending["n"]
+        unfinished = len(running)
+        for leg in running.values():  # still driving: speed so far (0 if it has not moved)
+            so_far = travel.where(leg)
+            speeds.append(so_far.distance_mi / (so_far.duration_s / 3600.0)
+                          if so_far.duration_s > 0 else 0.0)
         running = int(travel._sumo.vehicle.getIDCount()) if travel._sumo else 0
     finally:
         travel.close()
-    values = np.array(speeds + [0.0] * unfinished)
+    values = np.array(speeds)
     return ProbeResult(float(rate_per_h), float(np.median(values)) if values.size else math.nan,
                        int(ok.size), int(unfinished), running, time.perf_counter() - started)
 
@@ -285,7 +293,7 @@ def _write_profile(path: Path, name: str, net_file: Path, trips_file: Path, tole
 
 def calibrate_traffic(name: str, trips: str | Path, *, hours: Iterable[int] = range(24),
                       tolerance: float = 0.10, probes: int = 300, iterations: int = 5,
-                      max_rate: float = 14000.0, curve_rates: Iterable[float] | None = None,
+                      max_rate: float = 8000.0, curve_rates: Iterable[float] | None = None,
                       budget_s: float = 1200.0, root: Path | None = None, seed: int = 1,
                       data_dir: Path | None = None, net_file: Path | None = None,
                       warmup_s: float = 1200.0, window_s: float = 900.0,
@@ -332,7 +340,7 @@ def calibrate_traffic(name: str, trips: str | Path, *, hours: Iterable[int] = ra
         return p
 
     pooled = od_sample(tlc)
-    rates = sorted(set(curve_rates or (0.0, max_rate / 4, max_rate / 2, max_rate)))
+    rates = sorted(set(curve_rates or (0.0, max_rate / 2, max_rate)))
     curve = [run_probe(r, pooled, "curve") for r in rates]
     rows = []
     for h in range(24):

@@ -123,6 +123,8 @@ def test_folder_finds_scenarios_and_grids_and_rejects_name_clashes(tiny, tmp_pat
         plan_batch([tiny.parent, other])
     with pytest.raises(EvsumoError, match="not found"):
         plan_batch([tmp_path / "missing"])
+    (other / "tiny.toml").write_text("[fleet\n")  # not TOML: a run that will fail, not a plan error
+    assert plan_batch([other])[0].name == "tiny"
 
 
 # --- running ----------------------------------------------------------------------------------

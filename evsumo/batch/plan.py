@@ -90,13 +90,6 @@ def _check_key(key: str, where: Path, known: set[str]) -> None:
                           "`evsumo scenario fields` lists them")
 
 
-def _read_toml(path: Path) -> dict:
-    try:
-        return tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise EvsumoError(f"{path}: not valid TOML ({exc})") from None
-
-
 def expand_grid(path: Path, batch: dict) -> list[RunSpec]:
     """The runs of the grid file ``path`` (its ``[batch]`` table is ``batch``)."""
     unknown = sorted(set(batch) - BATCH_KEYS)
@@ -148,8 +141,14 @@ def expand_grid(path: Path, batch: dict) -> list[RunSpec]:
 
 
 def plan_file(path: Path) -> list[RunSpec]:
-    """The runs one TOML file stands for: a grid's expansion, or the scenario itself."""
-    data = _read_toml(path)
+    """The runs one TOML file stands for: a grid's expansion, or the scenario itself.
+
+    A file that is not valid TOML is one run, which fails with the parse error when it loads.
+    """
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError:
+        data = {}
     if "batch" in data:
         if set(data) != {"batch"}:
             raise EvsumoError(f"{path}: a grid file holds only the [batch] table (scenario keys "

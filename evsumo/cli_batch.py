@@ -74,7 +74,7 @@ def cmd_batch(args) -> int:
         return 0
     jobs = args.jobs if args.jobs is not None else (
         None if args.executor == "ray" else os.cpu_count() or 1)
-    print(f"batch: {len(runs)} runs into {out} ({args.executor}, "
+    print(f"batch: {len(runs)} run{'' if len(runs) == 1 else 's'} into {out} ({args.executor}, "
           f"{jobs or 'cluster'} at a time)", file=sys.stderr)
     outcomes = run_batch(runs, out, jobs=jobs, executor=args.executor,
                          ray_address=args.ray_address,

@@ -82,6 +82,8 @@ def test_smoke_grid_has_both_travel_modes():
     assert {dict(r.params)["travel.model"] for r in runs} == {"teleport", "sumo"}
     assert all(r.overrides[-1] == "sumo.net=/x.net.xml" for r in runs)  # --set comes last
     assert runs[0].name == "smoke-travel.model=teleport-matching.policy=closest_available-seed=1"
+    with pytest.raises(EvsumoError, match="varies that key"):
+        plan_batch([ROOT / "scenarios/batch/smoke.toml"], ('travel.model="teleport"',))
 
 
 def test_grid_set_and_names_are_deterministic_and_filesystem_safe(tiny):

@@ -174,10 +174,15 @@ def plan_batch(paths: list[str | Path], overrides: tuple[str, ...] = ()) -> list
             files.append(p)
         else:
             raise EvsumoError(f"batch path not found: {p}")
+    forced = {text.split("=", 1)[0].strip(): text for text in overrides}
     runs: list[RunSpec] = []
     seen: dict[str, Path] = {}
     for f in dict.fromkeys(files):  # a file named twice runs once
         for run in plan_file(f):
+            clash = [forced[key] for key, _ in run.params if key in forced]
+            if clash:
+                raise EvsumoError(f"--set {clash[0]}: {f} varies that key in [batch.grid]; "
+                                  "--set would give every run the same value")
             if run.name in seen:
                 raise EvsumoError(f"two runs named {run.name!r} (from {seen[run.name]} and {f}); "
                                   "rename a file or give the grid a [batch] name")

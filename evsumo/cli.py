@@ -1,4 +1,4 @@
-"""The ``evsumo`` command line: ``run``, ``policies``, ``scenario``, ``data`` and ``net``."""
+"""The ``evsumo`` command line: ``run``, ``policies``, ``scenario``, ``data``, ``net``, ``batch``."""
 
 from __future__ import annotations
 
@@ -109,7 +109,7 @@ def _cmd_fields(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (sub-commands registered by their modules)."""
-    from evsumo import __version__, cli_data, cli_net
+    from evsumo import __version__, cli_batch, cli_data, cli_net
 
     parser = argparse.ArgumentParser(
         prog="evsumo", description="Electric ride-hailing fleet simulator for New York City "
@@ -125,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.set_defaults(func=_cmd_fields)
     cli_data.register(sub)
     cli_net.register(sub)
+    cli_batch.register(sub)
     return parser
 
 

@@ -398,21 +398,21 @@ class SumoTravel(TravelModel):
         target = self._begin + math.floor((now - self._begin) / self.step_s + 1e-9) * self.step_s
         if self._dead or target <= self._sumo_t:
             return
-        if not self._driving and not self.background.active:
-            self._step(target)  # nothing of ours drives: jump in one call
-            return
-        while self._sumo_t < target and not self._dead:
-            self.background.step(self._sumo, self.step_s, self._errors)
-            self._step(self._sumo_t + self.step_s)
-            self._collect()
+        try:
+            if not self._driving and not self.background.active:
+                self._step(target)  # nothing of ours drives: jump in one call
+                return
+            while self._sumo_t < target:
+                self.background.step(self._sumo, self.step_s, self._errors)
+                self._step(self._sumo_t + self.step_s)
+                self._collect()
+        except self._errors as exc:
+            self._die(f"SUMO failed at t={self._sumo_t:g} s: {exc}")
 
     def _step(self, target: float) -> None:
         t0 = time.perf_counter()
         try:
             self._sumo.simulationStep(target)
-        except self._errors as exc:
-            self._die(f"SUMO failed at t={self._sumo_t:g} s: {exc}")
-            return
         finally:
             self._wall["sumo_step_s_wall"] += time.perf_counter() - t0
         self._sumo_t = self._sumo.simulation.getTime()

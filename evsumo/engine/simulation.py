@@ -108,13 +108,14 @@ class Simulation:
         f.consumed_kwh[car] += need
         f.soc[car] = (have - need) / f.battery_kwh
 
-    def _arrive(self, car: int, leg, result, trip: int = -1, charger: int = -1) -> None:
+    def _arrive(self, car: int, leg, result, trip: int = -1, charger: int = -1,
+                outcome: str = "arrived") -> None:
         """Account a finished (or interrupted) leg: energy, position, the leg record."""
         f = self.fleet
         self._consume(car, result.distance_mi)
         f.lat[car], f.lon[car] = result.lat, result.lon
         f.leg[car] = None
-        outcome = result.failed or "arrived"
+        outcome = result.failed or outcome
         if result.failed:
             self.counters["failed_legs"] += 1
         self.rec.legs.append((car, trip, charger, leg.kind, leg.start_s, self.env.now,
@@ -352,8 +353,7 @@ class Simulation:
         if state == TO_CHARGER:
             leg = f.leg[car]
             result = self.travel.interrupt(leg)
-            self._arrive(car, leg, result, charger=charger)
-            self.rec.legs[-1] = self.rec.legs[-1][:-1] + ("interrupted",)
+            self._arrive(car, leg, result, charger=charger, outcome="interrupted")
             ch.driving_to[charger] -= 1
             f.process[car].interrupt()
             f.process[car] = None

@@ -1,4 +1,4 @@
-"""The ``evsumo`` command line: ``run``, ``policies``, ``scenario``, ``data``, ``net``, ``batch``."""
+"""The ``evsumo`` command line: run, policies, scenario, data, net and batch."""
 
 from __future__ import annotations
 

@@ -104,13 +104,11 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
         bar, update = _progress(scenario, show)
         sim.run(scenario.duration_s, scenario.output.timeseries_step_s, update)
     except Exception as exc:
-        if sim is not None:
-            try:
+        try:
+            if sim is not None:
                 write_results(run_dir, sim, scenario, trips, time.perf_counter() - started,
                               partial=True)
-            finally:
-                travel.close()
-        else:
+        finally:
             travel.close()
         if isinstance(exc, EvsumoError):
             raise EvsumoError(f"{exc} (results so far in {run_dir})") from exc

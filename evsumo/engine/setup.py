@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pandas as pd
 
@@ -151,15 +149,3 @@ def build_policies(scenario: Scenario, rng: np.random.Generator) -> Policies:
         threshold=THRESHOLDS.get(c.threshold)(c, scenario.start),
         charger_choice=CHARGER_CHOICES.get(c.charger_choice)(c),
     )
-
-
-@dataclass(frozen=True)
-class Prepared:
-    """Inputs of one simulation, ready to run."""
-
-    trips: pd.DataFrame
-    demand: Demand
-    fleet: Fleet
-    chargers: Chargers
-    policies: Policies
-    dropped_off_network: int

@@ -95,7 +95,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     print(t["ratio_overall"][["legs_of", *cols]].to_string(
         index=False, float_format=lambda v: f"{v:.3f}"))
     if len(t["error_vs_recorded"]):
-        print("\nerror against recorded TLC trips:")
+        source = result.notes.get("demand_source")
+        print("\nerror against recorded TLC trips" + ("" if source == "tlc" else
+              f" (caveat: demand.source={source}, not real recordings of these trips)") + ":")
         print(t["error_vs_recorded"].to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     print(f"\nreport: {result.out_dir / 'report.html'}")
     return 0

@@ -3,7 +3,9 @@
 Usage::
 
     EVSUMO_DATA=/work/shared/data python tools/reproduce_paper.py [--jobs 2] [--out runs/paper]
-    python tools/reproduce_paper.py --collect runs/paper     # only re-print from finished runs
+    python tools/reproduce_paper.py --collect --out runs/paper   # re-print from finished runs
+    python tools/reproduce_paper.py --out runs/paper_fleet2101 \
+        --set fleet.size_from_demand=false --set fleet.size=2101    # the paper's fleet size
 
 Each scenario becomes ``<out>/<name>/`` (a normal run folder). The tables are printed as
 Markdown and written to ``<out>/tables.md`` and ``<out>/tables.csv``.
@@ -49,12 +51,13 @@ PAPER = {
 }
 
 
-def run_one(path: str, out: str) -> tuple[str, dict, float]:
+def run_one(path: str, out: str, overrides: tuple[str, ...] = ()) -> tuple[str, dict, float]:
     """Run one paper scenario in teleport mode into ``out``; returns (name, kpis, wall s)."""
     from evsumo.engine.run import run_scenario
     from evsumo.scenario import load_scenario
 
-    scenario = load_scenario(path, ["travel.model='teleport'", "output.progress=false"])
+    scenario = load_scenario(path, ["travel.model='teleport'", "output.progress=false",
+                                    *overrides])
     result = run_scenario(scenario, out=out, progress=False)
     return scenario.name, result.kpis, result.wall_s
 
@@ -108,14 +111,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
     ap.add_argument("--collect", action="store_true", help="only print from finished runs")
     ap.add_argument("--only", nargs="*", default=None, help="scenario names to run")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override for every run (repeatable)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.collect:
         names = args.only or list(PAPER)
         started = time.perf_counter()
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            futures = {pool.submit(run_one, str(SCENARIOS / f"{n}.toml"), str(args.out / n)): n
-                       for n in names}
+            futures = {pool.submit(run_one, str(SCENARIOS / f"{n}.toml"), str(args.out / n),
+                                   tuple(args.set)): n for n in names}
             for fut in as_completed(futures):
                 name, kpis, wall = fut.result()
                 print(f"{name}: {wall:.0f} s wall, service {kpis['service_level']:.2f}%",

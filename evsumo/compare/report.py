@@ -100,6 +100,15 @@ def _img(png: bytes, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
 
 
+def _recorded_caveat(source: str) -> str:
+    if source == "tlc":
+        return "<p>Recorded values are the TLC records of these very trips.</p>"
+    return (f"<p><strong>Caveat:</strong> demand source <code>{html.escape(source)}</code>: the "
+            "'recorded' columns are not recordings of these trips (tlc_synth: the donor trip's "
+            "speed applied to the synthetic distance), so this is a plausibility check only."
+            "</p>")
+
+
 STYLE = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}
 table.t{border-collapse:collapse;font-size:90%;margin:0.5em 0 1.5em}
 table.t td,table.t th{padding:3px 8px;border-bottom:1px solid #ddd;text-align:right}
@@ -158,7 +167,8 @@ def write_report(result, scenario) -> Path:
         ("Service level by hour", fig("compare_service_by_hour.png")
          + _table_html(t["service_by_hour"])),
         ("Error against recorded TLC trips",
-         _table_html(err) if len(err) else "<p>The demand carries no recorded TLC durations "
+         (_recorded_caveat(n.get("demand_source", "")) + _table_html(err)) if len(err)
+         else "<p>The demand carries no recorded TLC durations "
          "(use <code>demand.source = \"tlc\"</code>).</p>"),
     ]
     body = head + "".join(f"<h2>{html.escape(h)}</h2>{c}" for h, c in sections)

@@ -96,7 +96,8 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
     started = time.perf_counter()
     base = load_scenario(path, list(overrides))
     sumo_scn = load_scenario(path, [*overrides, *sumo_overrides(net)])
-    out_dir = Path(out) if out is not None else new_compare_dir(base)
+    # absolute: SUMO resolves output paths in additional files against their own folder
+    out_dir = (Path(out) if out is not None else new_compare_dir(base)).resolve()
     if any(out_dir.glob("*/kpis.json")):
         raise EvsumoError(f"{out_dir} already holds runs; give a new --out folder")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -116,6 +117,7 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
     notes = same_inputs_check(sumo_scn, tele_scn, sumo, teleport, trips, size)
     notes.update(traffic=sumo.kpis.get("background_profile", ""),
                  net=sumo_scn.sumo.net, scenario=base.name, seed=base.seed,
+                 demand_source=sumo_scn.demand.source,
                  sumo_wall_s=sumo.wall_s, teleport_wall_s=teleport.wall_s)
     result_tables = build_tables(sumo, teleport, sumo_scn.start)
     for name, df in result_tables.items():

@@ -82,3 +82,36 @@ def test_calibrate_on_grid(tmp_path, data_dir):
     net.write_text(net.read_text() + "\n")  # another build: the profile no longer applies
     with pytest.warns(UserWarning, match="another build"):
         assert load_profile("grid", net, root) is None
+
+
+def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
+    import gzip
+
+    from evsumo.engine.run import run_scenario
+    from evsumo.network.traffic import file_sha256
+    from evsumo.scenario import load_scenario
+
+    root = tmp_path / "networks"
+    plain = grid_network(tmp_path / "g.net.xml", 5, 200.0)
+    net = root / "gridtown" / "gridtown.net.xml.gz"
+    net.parent.mkdir(parents=True)
+    net.write_bytes(gzip.compress(plain.read_bytes()))
+    rates = [0.0] * 24
+    rates[8] = 3600.0
+    (net.parent / "traffic.toml").write_text(
+        f'net_sha256 = "{file_sha256(net)}"\n[hours]\nrate_per_h = {rates}\n')
+    monkeypatch.setenv("EVSUMO_NETWORKS", str(root))
+    scenario = load_scenario(None, [
+        "travel.model='sumo'", "sumo.net='gridtown'", "start=2024-05-01T08:00:00",
+        "duration_h=0.25", "fleet.size=5", "chargers.count=2", "demand.rate_per_min=1.0",
+        "demand.bounds=[40.7505, 40.7580, -73.9895, -73.9800]", "output.plots=false"])
+    kpis = run_scenario(scenario, out=tmp_path / "run", progress=False).kpis
+    assert "background traffic from" in capsys.readouterr().out
+    assert kpis["background_profile"].endswith("traffic.toml")
+    assert kpis["background_inserted"] > 0  # 3600 veh/h at 08:00: ~1 per second
+    explicit = load_scenario(None, [
+        "travel.model='sumo'", "sumo.net='gridtown'", "sumo.background_rate_per_h=1.0",
+        "duration_h=0.1", "fleet.size=2", "chargers.count=1", "output.plots=false",
+        "demand.bounds=[40.7505, 40.7580, -73.9895, -73.9800]"])
+    kpis = run_scenario(explicit, out=tmp_path / "run2", progress=False).kpis
+    assert kpis["background_profile"] == ""  # an explicit rate wins over the profile

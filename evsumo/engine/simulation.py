@@ -74,6 +74,10 @@ class Simulation:
         self.counters = {"low_soc_sent_to_nearest_charger": 0, "stranded_cars": 0,
                          "battery_depleted": 0, "failed_legs": 0}
         self._stranded = np.zeros(fleet.size, bool)   # idle, and cannot reach any station
+        # The charging policy only needs rerunning after a car became idle or a station freed
+        # room (or C(t) changed): otherwise it would make exactly the choices it made last time.
+        self._charging_stale = True
+        self._last_c_t = float("nan")
         self._after_arrival = getattr(policies.selector, "after_arrival", None)
         self._min_kwh = scenario.matching.min_soc * fleet.battery_kwh
 
@@ -81,6 +85,8 @@ class Simulation:
     def _set_state(self, car: int, state: int, trip: int = -1, charger: int = -1) -> None:
         f = self.fleet
         f.state[car] = state
+        if state == IDLE:
+            self._charging_stale = True
         self.rec.event(self.env.now, "car", STATE_NAMES[state], car, trip, charger,
                        float(f.soc[car]), float(f.lat[car]), float(f.lon[car]))
 
@@ -232,6 +238,9 @@ class Simulation:
         """Paper §5.2: idle cars with SoC ≤ C(t) go to an available, reachable charger."""
         f, ch, cfg = self.fleet, self.chargers, self.charge_cfg
         c_t = self.policies.threshold.value(self.env.now)
+        if not self._charging_stale and c_t == self._last_c_t:
+            return                    # no new idle car, no freed station: the same outcome
+        self._charging_stale, self._last_c_t = False, c_t
         cars = np.flatnonzero((f.state == IDLE) & (f.soc <= c_t) & (f.soc < cfg.target_soc)
                               & ~self._stranded)
         if cars.size == 0:
@@ -291,6 +300,7 @@ class Simulation:
         f, ch = self.fleet, self.chargers
         self._arrive(car, leg, result, charger=charger)
         ch.driving_to[charger] -= 1
+        self._charging_stale = True
         f.process[car] = None
         if result.failed:
             f.charger[car] = -1
@@ -336,6 +346,7 @@ class Simulation:
         f.charged_kwh[car] += kwh
         f.soc[car] = min(1.0, f.soc[car] + kwh / f.battery_kwh)
         ch.occupancy[charger] -= 1
+        self._charging_stale = True
         self.rec.sessions.append((car, charger, f.queued_s[car], f.charge_start_s[car],
                                   self.env.now, kwh, outcome))
         f.charger[car] = -1
@@ -355,6 +366,7 @@ class Simulation:
             result = self.travel.interrupt(leg)
             self._arrive(car, leg, result, charger=charger, outcome="interrupted")
             ch.driving_to[charger] -= 1
+            self._charging_stale = True
             f.process[car].interrupt()
             f.process[car] = None
             f.charger[car] = -1

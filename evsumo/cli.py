@@ -1,4 +1,4 @@
-"""The ``evsumo`` command line: run, policies, scenario, data, net and batch."""
+"""The ``evsumo`` command line: run, policies, scenario, data, net, batch and compare."""
 
 from __future__ import annotations
 
@@ -109,7 +109,7 @@ def _cmd_fields(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (sub-commands registered by their modules)."""
-    from evsumo import __version__, cli_batch, cli_data, cli_net
+    from evsumo import __version__, cli_batch, cli_compare, cli_data, cli_net
 
     parser = argparse.ArgumentParser(
         prog="evsumo", description="Electric ride-hailing fleet simulator for New York City "
@@ -126,6 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli_data.register(sub)
     cli_net.register(sub)
     cli_batch.register(sub)
+    cli_compare.register(sub)
     return parser
 
 

@@ -1,9 +1,8 @@
-"""``evsumo compare`` and ``calibrate-traffic`` (attachable as ``net calibrate-traffic``)."""
+"""``evsumo compare``: one scenario in teleport and SUMO mode, side by side."""
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 COMPARE_EPILOG = """\
 The SUMO run goes first (it snaps trips and chargers onto the roads); the teleport run replays
@@ -16,7 +15,7 @@ and report.html (self-contained). A calibrated background-traffic profile beside
 
 
 def register(subparsers) -> None:
-    """Add ``compare`` and a top-level ``calibrate-traffic`` to the evsumo command line."""
+    """Add ``compare`` to the evsumo command line."""
     p = subparsers.add_parser(
         "compare", help="one scenario in teleport and in SUMO mode, reported side by side",
         description="Run a scenario in SUMO mode and in teleport mode on identical trips, "
@@ -34,32 +33,6 @@ def register(subparsers) -> None:
     p.add_argument("--out", help="folder to write (default: <output.dir>/compare-NAME-TIME)")
     p.add_argument("--progress", action="store_true", help="progress bars for both runs")
     p.set_defaults(func=_cmd_compare)
-    add_calibrate_traffic_parser(subparsers, "calibrate-traffic")
-
-
-def add_calibrate_traffic_parser(subparsers, name: str = "calibrate-traffic") -> None:
-    """Add the background-traffic calibration command (e.g. to ``evsumo net``'s sub-parsers)."""
-    p = subparsers.add_parser(
-        name, help="fit background traffic per hour so SUMO taxi speeds match the TLC's",
-        description="Per hour of day, bisect the random background-traffic rate so that the "
-        "median speed of probe taxi trips in SUMO matches the TLC sample's median trip speed "
-        "for that hour (within --tolerance); write networks/NAME/traffic.toml, which `run` and "
-        "`compare` then use for sumo.background_rate_per_h.")
-    p.add_argument("name", help="network name under networks/ (e.g. manhattan)")
-    p.add_argument("--trips", required=True, metavar="SAMPLE",
-                   help="TLC trip file (Parquet/CSV; relative paths against $EVSUMO_DATA)")
-    p.add_argument("--hours", default="all", help="hours of day to fit, e.g. 0-23 or 7,8,17 "
-                   "(default all; others interpolated)")
-    p.add_argument("--tolerance", type=float, default=0.10, help="relative speed tolerance")
-    p.add_argument("--probes", type=int, default=300, help="probe taxi trips per probe run")
-    p.add_argument("--iterations", type=int, default=5, help="bisection steps per hour")
-    p.add_argument("--max-rate", type=float, default=8000.0,
-                   help="upper bound of the background rate, vehicles/h")
-    p.add_argument("--time-budget-min", type=float, default=15.0,
-                   help="stop verifying hours after this many minutes")
-    p.add_argument("--networks", type=Path, metavar="DIR", help="folder of regions")
-    p.add_argument("--seed", type=int, default=1)
-    p.set_defaults(func=_cmd_calibrate_traffic)
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
@@ -100,17 +73,4 @@ def _cmd_compare(args: argparse.Namespace) -> int:
               f" (caveat: demand.source={source}, not real recordings of these trips)") + ":")
         print(t["error_vs_recorded"].to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     print(f"\nreport: {result.out_dir / 'report.html'}")
-    return 0
-
-
-def _cmd_calibrate_traffic(args: argparse.Namespace) -> int:
-    from evsumo.network.traffic import calibrate_traffic, parse_hours
-
-    result = calibrate_traffic(args.name, args.trips, hours=parse_hours(args.hours),
-                               tolerance=args.tolerance, probes=args.probes,
-                               iterations=args.iterations, max_rate=args.max_rate,
-                               budget_s=args.time_budget_min * 60.0, root=args.networks,
-                               seed=args.seed, log=print)
-    print(result.summary())
-    print(f"written: {result.path}")
     return 0

@@ -15,9 +15,10 @@ from evsumo.network.build import (
 
 
 def register(subparsers) -> None:
-    """Add ``net build`` and ``net info`` to the evsumo command line."""
+    """Add ``net build``, ``net info`` and ``net calibrate-traffic`` to the command line."""
     net = subparsers.add_parser("net", help="build and inspect SUMO road networks")
-    sub = net.add_subparsers(dest="net_command", required=True, metavar="{build,info}")
+    sub = net.add_subparsers(dest="net_command", required=True,
+                             metavar="{build,info,calibrate-traffic}")
 
     build = sub.add_parser(
         "build", help="build a region's network from OSM (cached until source or recipe change)",
@@ -40,6 +41,7 @@ def register(subparsers) -> None:
     info.add_argument("name")
     info.add_argument("--networks", type=Path, metavar="DIR")
     info.set_defaults(func=_info)
+    _add_calibrate_traffic(sub)
 
 
 def _build(args: argparse.Namespace) -> int:
@@ -63,4 +65,42 @@ def _info(args: argparse.Namespace) -> int:
     counts = meta["counts"]
     print(f"built: {path} from {meta['source']}")
     print(", ".join(f"{k}={v}" for k, v in counts.items()))
+    return 0
+
+
+def _add_calibrate_traffic(subparsers) -> None:
+    p = subparsers.add_parser(
+        "calibrate-traffic",
+        help="fit background traffic per hour so SUMO taxi speeds match the TLC's",
+        description="Per hour of day, bisect the random background-traffic rate so that the "
+        "median speed of probe taxi trips in SUMO matches the TLC sample's median trip speed "
+        "for that hour (within --tolerance); write networks/NAME/traffic.toml, which `run` and "
+        "`compare` then use for sumo.background_rate_per_h.")
+    p.add_argument("name", help="network name under networks/ (e.g. manhattan)")
+    p.add_argument("--trips", required=True, metavar="SAMPLE",
+                   help="TLC trip file (Parquet/CSV; relative paths against $EVSUMO_DATA)")
+    p.add_argument("--hours", default="all", help="hours of day to fit, e.g. 0-23 or 7,8,17 "
+                   "(default all; others interpolated)")
+    p.add_argument("--tolerance", type=float, default=0.10, help="relative speed tolerance")
+    p.add_argument("--probes", type=int, default=300, help="probe taxi trips per probe run")
+    p.add_argument("--iterations", type=int, default=5, help="bisection steps per hour")
+    p.add_argument("--max-rate", type=float, default=8000.0,
+                   help="upper bound of the background rate, vehicles/h")
+    p.add_argument("--time-budget-min", type=float, default=15.0,
+                   help="stop verifying hours after this many minutes")
+    p.add_argument("--networks", type=Path, metavar="DIR", help="folder of regions")
+    p.add_argument("--seed", type=int, default=1)
+    p.set_defaults(func=_cmd_calibrate_traffic)
+
+
+def _cmd_calibrate_traffic(args: argparse.Namespace) -> int:
+    from evsumo.network.traffic import calibrate_traffic, parse_hours
+
+    result = calibrate_traffic(args.name, args.trips, hours=parse_hours(args.hours),
+                               tolerance=args.tolerance, probes=args.probes,
+                               iterations=args.iterations, max_rate=args.max_rate,
+                               budget_s=args.time_budget_min * 60.0, root=args.networks,
+                               seed=args.seed, log=print)
+    print(result.summary())
+    print(f"written: {result.path}")
     return 0

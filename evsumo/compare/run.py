@@ -20,11 +20,9 @@ Order of work (folder ``out``):
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import time
 from dataclasses import dataclass, field
-from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +31,7 @@ import pandas as pd
 from evsumo.compare import tables
 from evsumo.demand.schema import OPTIONAL, REQUIRED
 from evsumo.engine import setup
-from evsumo.engine.run import RunResult, run_scenario
+from evsumo.engine.run import RunResult, new_run_dir, run_scenario
 from evsumo.errors import EvsumoError
 from evsumo.scenario import load_scenario
 from evsumo.scenario.model import Scenario
@@ -97,7 +95,7 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
     base = load_scenario(path, list(overrides))
     sumo_scn = load_scenario(path, [*overrides, *sumo_overrides(net)])
     # absolute: SUMO resolves output paths in additional files against their own folder
-    out_dir = (Path(out) if out is not None else new_compare_dir(base)).resolve()
+    out_dir = new_run_dir(base, out, prefix="compare-").resolve()
     if any(out_dir.glob("*/kpis.json")):
         raise EvsumoError(f"{out_dir} already holds runs; give a new --out folder")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -190,18 +188,6 @@ def same_inputs_check(sumo_scn: Scenario, tele_scn: Scenario, sumo: RunResult,
         raise EvsumoError(f"compare: the teleport run did not get the SUMO run's inputs "
                           f"({', '.join(failed)} failed); see {sumo.run_dir.parent}")
     return checks
-
-
-def new_compare_dir(scenario: Scenario) -> Path:
-    """``<output.dir>/compare-<name>-<timestamp>`` (a new folder, never an existing one)."""
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario.name)
-    path = Path(scenario.output.dir) / f"compare-{safe}-{stamp}"
-    n = 1
-    while path.exists():
-        n += 1
-        path = Path(scenario.output.dir) / f"compare-{safe}-{stamp}-{n}"
-    return path
 
 
 def _plain_value(v):

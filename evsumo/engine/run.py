@@ -33,13 +33,13 @@ class RunResult:
     wall_s: float
 
 
-def new_run_dir(scenario: Scenario, out: str | Path | None) -> Path:
-    """``out`` if given, else ``<output.dir>/<name>-<timestamp>`` (never overwritten)."""
+def new_run_dir(scenario: Scenario, out: str | Path | None, prefix: str = "") -> Path:
+    """``out`` if given, else ``<output.dir>/<prefix><name>-<timestamp>`` (never overwritten)."""
     if out is not None:
         path = Path(out)
     else:
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario.name)
+        safe = prefix + re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario.name)
         path = Path(scenario.output.dir) / f"{safe}-{stamp}"
         n = 1
         while path.exists():

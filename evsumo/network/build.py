@@ -282,7 +282,8 @@ def download_osm(place: str, bounds: tuple[float, ...], dest: Path, name: str = 
 # --------------------------------------------------------------------------- building
 
 
-def _file_sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes."""
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -293,8 +294,8 @@ def _file_sha256(path: Path) -> str:
 def cache_key(recipe: Recipe, source: Path) -> str:
     """Hash of everything the built network depends on."""
     key = {
-        "source_sha256": _file_sha256(source),
-        "type_files": [_file_sha256(_type_file(t)) for t in recipe.type_files],
+        "source_sha256": file_sha256(source),
+        "type_files": [file_sha256(_type_file(t)) for t in recipe.type_files],
         "options": sorted((k, repr(v)) for k, v in recipe.options.items()),
         "largest_scc": recipe.largest_scc,
         "vclass": recipe.vclass,

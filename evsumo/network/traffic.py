@@ -25,7 +25,6 @@ a scenario sets no background traffic of its own.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 import tomllib
@@ -39,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from evsumo.errors import EvsumoError
+from evsumo.network.build import file_sha256, networks_dir, resolve_net
 
 PROFILE_FILE = "traffic.toml"
 #: fewer trips than this in an hour: the target uses the hours either side as well.
@@ -94,18 +94,8 @@ class CalibrationResult:
 
 def profile_path(name: str, root: Path | None = None) -> Path:
     """``networks/NAME/traffic.toml``."""
-    from evsumo.network.build import networks_dir
 
     return (root or networks_dir()) / name / PROFILE_FILE
-
-
-def file_sha256(path: Path) -> str:
-    """SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def load_profile(name: str, net_file: Path, root: Path | None = None) -> TrafficProfile | None:
@@ -306,7 +296,6 @@ def calibrate_traffic(name: str, trips: str | Path, *, hours: Iterable[int] = ra
     """
     import os
 
-    from evsumo.network.build import resolve_net
 
     started = time.perf_counter()
     say = log or (lambda _msg: None)

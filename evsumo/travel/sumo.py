@@ -164,7 +164,7 @@ class SumoTravel(TravelModel):
     def _edgedata_additional(self, out_dir: Path) -> Path:
         path = self._work_dir / "evsumo_edgedata.add.xml"
         path.write_text(f'<additional>\n    <edgeData id="evsumo_hourly" period="3600" '
-                        f'file="{out_dir / _EDGEDATA_FILE}" excludeEmpty="true"/>\n'
+                        f'file="{(out_dir / _EDGEDATA_FILE).resolve()}" excludeEmpty="true"/>\n'
                         f'</additional>\n')
         return path
 

@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 
 from evsumo.demand.schema import REQUIRED
+from evsumo.demand.synthetic import uniform_on_sphere
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.engine.simulation import Demand, Policies
 from evsumo.errors import EvsumoError
@@ -43,11 +44,6 @@ def _bounds(scenario: Scenario, trips: pd.DataFrame):
             trips.pickup_lon.min(), trips.pickup_lon.max())
 
 
-def _uniform(n: int, bounds, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    from evsumo.demand.synthetic import uniform_on_sphere
-    return uniform_on_sphere(n, bounds, rng)
-
-
 def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Generator):
     """Station sites and posts: random pickups in a percentile window, uniform, or a file."""
     c = scenario.chargers
@@ -56,7 +52,7 @@ def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Genera
         posts = table["posts"].to_numpy(int) if "posts" in table else np.full(len(table), c.posts)
         return table["lat"].to_numpy(float), table["lon"].to_numpy(float), posts
     if c.placement == "uniform":
-        lat, lon = _uniform(c.count, _bounds(scenario, trips), rng)
+        lat, lon = uniform_on_sphere(c.count, _bounds(scenario, trips), rng)
         return lat, lon, np.full(c.count, c.posts)
     lo, hi = c.percentile_bounds
     lat, lon = trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy()
@@ -79,7 +75,7 @@ def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame,
             raise EvsumoError(f"fleet placement file has {len(table)} rows for {size} cars")
         return table["lat"].to_numpy(float)[:size], table["lon"].to_numpy(float)[:size]
     if f.placement == "uniform":
-        return _uniform(size, _bounds(scenario, trips), rng)
+        return uniform_on_sphere(size, _bounds(scenario, trips), rng)
     pick = rng.integers(0, len(trips), size)
     return trips.pickup_lat.to_numpy()[pick], trips.pickup_lon.to_numpy()[pick]
 

@@ -12,10 +12,10 @@ EARTH_RADIUS_MI = 3958.7613
 def haversine_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
     """Great-circle distance in miles; arguments broadcast like numpy arrays."""
     p0, p1 = np.radians(lat0), np.radians(lat1)
-    dlat = p1 - p0
-    dlon = np.radians(np.asarray(lon1) - np.asarray(lon0))
-    a = np.sin(dlat / 2) ** 2 + np.cos(p0) * np.cos(p1) * np.sin(dlon / 2) ** 2
-    return 2 * EARTH_RADIUS_MI * np.arcsin(np.sqrt(np.clip(a, 0.0, 1.0)))
+    s_lat = np.sin((p1 - p0) * 0.5)
+    s_lon = np.sin(np.radians(np.subtract(lon1, lon0)) * 0.5)
+    a = s_lat * s_lat + np.cos(p0) * np.cos(p1) * s_lon * s_lon
+    return (2 * EARTH_RADIUS_MI) * np.arcsin(np.sqrt(np.minimum(a, 1.0)))
 
 
 def manhattan_mi(lat0, lon0, lat1, lon1) -> np.ndarray:

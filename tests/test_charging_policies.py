@@ -11,7 +11,7 @@ from tiny_sim import LAT0, LON0, tiny_sim
 from evsumo.domain.fleet import Chargers
 from evsumo.domain.states import CarState
 from evsumo.policies import CHARGER_CHOICES, THRESHOLDS
-from evsumo.policies.charging import available_chargers, charger_capacity
+from evsumo.policies.charging import available_chargers
 from evsumo.scenario.load import scenario_from_dict
 
 H = 3600.0
@@ -126,30 +126,6 @@ def test_alpha_rule_is_per_station():
     assert available_chargers(ch, 1.0).tolist() == [False, True, False]
     assert available_chargers(ch, 0.5).tolist() == [True, True, False]
     assert available_chargers(ch, 0.0).tolist() == [True, True, False]
-
-
-@pytest.mark.parametrize("alpha", [0.1, 0.25, 0.3, 0.5, 0.6, 0.7, 1 / 3, 1.0])
-def test_charger_capacity_matches_sending_cars_one_by_one(alpha):
-    """Capacity is the number of cars the alpha rule lets through when sent one at a time."""
-    grid = [(p, o, d) for p in range(1, 9) for o in range(p + 1) for d in range(12)]
-    posts, occupied, driving = (list(c) for c in zip(*grid, strict=True))
-    ch = stations(posts, occupied, driving)
-    capacity = charger_capacity(ch, alpha)
-    sent = np.zeros(ch.size, int)
-    while (ok := available_chargers(ch, alpha)).any():
-        ch.driving_to[ok] += 1
-        sent[ok] += 1
-    wrong = [(grid[i], int(capacity[i]), int(sent[i])) for i in np.flatnonzero(capacity != sent)]
-    assert not wrong, f"alpha={alpha}: ((posts, occupied, driving), capacity, rule) {wrong[:5]}"
-
-
-def test_charger_capacity_with_alpha_zero_is_unlimited_while_a_post_is_free():
-    ch = stations([4, 4], [3, 4], [0, 0])
-    capacity = charger_capacity(ch, 0.0)
-    assert capacity[1] == 0
-    assert capacity[0] >= 10_000
-    ch.driving_to[0] = 10_000
-    assert available_chargers(ch, 0.0)[0]
 
 
 @pytest.mark.parametrize("alpha, sent", [(1.0, 2), (0.5, 4), (0.0, 7)])

@@ -18,7 +18,7 @@ import simpy
 
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.domain.states import CarState, TripState
-from evsumo.policies.charging import charger_capacity
+from evsumo.policies.charging import available_chargers
 from evsumo.policies.matching import Candidates
 from evsumo.travel.base import TravelModel
 
@@ -246,13 +246,14 @@ class Simulation:
         if cars.size == 0:
             return
         cars = cars[np.argsort(f.soc[cars], kind="stable")]   # the emptiest batteries first
-        capacity = charger_capacity(ch, cfg.alpha)
-        while cars.size and capacity.any():
-            # At most sum(capacity) cars can be placed; choosing for more is wasted work.
-            take = int(min(cars.size, capacity.sum()))
+        available = available_chargers(ch, cfg.alpha)
+        while cars.size and available.any():
+            # Choosing a station for more cars than there are free posts is mostly wasted work:
+            # the rest are looked at again once these are placed.
+            take = int(min(cars.size, (ch.posts - ch.occupancy)[available].sum() + 1))
             batch, cars = cars[:take], cars[take:]
             choice = self.policies.charger_choice.choose(f.lat[batch], f.lon[batch], ch,
-                                                         capacity > 0)
+                                                         available)
             sent = choice >= 0
             batch, choice = batch[sent], choice[sent]
             miles, _ = self.travel.estimate(f.lat[batch], f.lon[batch], ch.lat[choice],
@@ -263,11 +264,12 @@ class Simulation:
                 keep = choice >= 0
                 batch, choice, forced = batch[keep], choice[keep], forced[keep]
             for k, (car, charger) in enumerate(zip(batch.tolist(), choice.tolist(), strict=True)):
-                if capacity[charger] == 0 and not forced[k]:  # filled by an earlier car
+                if not available[charger] and not forced[k]:  # filled by an earlier car
                     cars = np.concatenate([batch[k:], cars])
                     break
                 self.drive_to_charger(car, charger)
-                capacity[charger] = max(capacity[charger] - 1, 0)
+                free = ch.posts[charger] - ch.occupancy[charger]
+                available[charger] = free > cfg.alpha * ch.driving_to[charger]
 
     def _nearest_reachable(self, cars: np.ndarray) -> np.ndarray:
         """For cars that cannot reach any available station: the nearest station if they can

@@ -72,24 +72,6 @@ def available_chargers(chargers: Chargers, alpha: float) -> np.ndarray:
     return free > alpha * chargers.driving_to
 
 
-def charger_capacity(chargers: Chargers, alpha: float) -> np.ndarray:
-    """How many more cars each station can be sent before the alpha rule calls it unavailable.
-
-    The k-th extra car is allowed while free > alpha × (driving + k - 1); with alpha = 0 a
-    station with a free post accepts any number (capped at the fleet-sized int32 range).
-    """
-    free = (chargers.posts - chargers.occupancy).astype(float)
-    slack = free - alpha * chargers.driving_to
-    if alpha == 0:
-        return np.where(slack > 0, np.iinfo(np.int32).max // max(chargers.size, 1), 0)
-    cap = np.where(slack > 0, np.ceil(slack / alpha), 0).astype(np.int64)
-    # ceil(slack / alpha) can be one off in floating point (alpha = 0.6: 1.2 / 0.6 > 2); settle
-    # it with the rule's own comparison, as available_chargers would make it car by car
-    driving = chargers.driving_to.astype(float)
-    cap = np.where((cap > 0) & ~(free > alpha * (driving + cap - 1)), cap - 1, cap)
-    return np.where(free > alpha * (driving + cap), cap + 1, cap)
-
-
 @CHARGER_CHOICES.register("closest_available")
 class ClosestAvailableCharger:
     """Each car goes to the nearest available station."""

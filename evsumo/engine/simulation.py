@@ -11,6 +11,7 @@ processes only wait for drives and charges to end.
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass
 
 import numpy as np
@@ -406,7 +407,14 @@ class Simulation:
         """Run arrivals until the horizon, then let matched trips finish."""
         self.env.process(self.arrivals())
         self.env.process(self.sampler(step_s, progress))
-        self.env.run(until=horizon_s)
-        if self.trips_in_progress:
-            self._drained = self.env.event()
-            self.env.run(until=self._drained)
+        # The recorder keeps millions of small tuples alive; with the default thresholds the
+        # cyclic garbage collector rescans them again and again (~8% of a 3-day run).
+        thresholds = gc.get_threshold()
+        gc.set_threshold(100_000, 50, 1000)
+        try:
+            self.env.run(until=horizon_s)
+            if self.trips_in_progress:
+                self._drained = self.env.event()
+                self.env.run(until=self._drained)
+        finally:
+            gc.set_threshold(*thresholds)

@@ -74,3 +74,11 @@ def test_a_hand_built_simulation_matches_run_scenario(tmp_path):
     sim = prepared_sim(QUICK, [*SHORT, "seed=5"])
     sim.run(scenario.duration_s, scenario.output.timeseries_step_s)
     assert table_hash(sim.rec.event_table()) == table_hash(written)
+
+
+def test_reserve_none_leaves_no_charger_reserve_in_the_feasibility_check():
+    with_reserve = prepared_sim(QUICK, ["duration_h=0.5"])
+    without = prepared_sim(QUICK,
+                           ["duration_h=0.5", "matching.reserve='none'"])
+    assert (with_reserve.demand.reserve_mi > 0).mean() > 0.9
+    assert not without.demand.reserve_mi.any()

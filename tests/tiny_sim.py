@@ -18,6 +18,7 @@ import simpy
 from evsumo.demand.sources import load_demand
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.engine import setup
+from evsumo.engine.run import prepare_simulation
 from evsumo.engine.simulation import Simulation
 from evsumo.output.recorder import Recorder
 from evsumo.scenario import load_scenario
@@ -72,14 +73,4 @@ def prepared_sim(path, overrides: Iterable[str] = ()) -> Simulation:
     env = simpy.Environment()
     travel = make_travel(scenario, seed=int(rng["travel"].integers(2**31 - 1)))
     travel.start(env)
-    trips, _ = setup.snap_trips(trips, travel)
-    size = setup.fleet_size(scenario, trips, travel)
-    lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"])
-    p = 1 if scenario.travel.distance == "manhattan" else 2
-    chargers = Chargers(lat, lon, posts, lat_ref=float(np.mean(trips.pickup_lat)),
-                        minkowski_p=p)
-    car_lat, car_lon = setup.car_positions(scenario, size, trips, rng["fleet"])
-    fleet = setup.build_fleet(scenario, car_lat, car_lon, rng["fleet"])
-    demand = setup.demand_arrays(trips, travel, chargers)
-    return Simulation(scenario, env, fleet, chargers, demand, travel, policies,
-                      Recorder(demand.size))
+    return prepare_simulation(scenario, env, travel, trips, policies, rng)[0]

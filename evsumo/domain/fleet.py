@@ -37,10 +37,6 @@ class Fleet:
         self.process: list = [None] * n               # SimPy process of a charging activity
         self.leg: list = [None] * n                   # the drive in progress, if any
 
-    def energy_kwh(self, car: int) -> float:
-        """Energy in the battery now."""
-        return float(self.soc[car]) * self.battery_kwh
-
 
 class Chargers:
     """Charging stations: sites, posts, occupancy, FIFO queues and a spatial index."""

@@ -66,6 +66,33 @@ def _progress(scenario: Scenario, enabled: bool):
     return bar, update
 
 
+def prepare_simulation(scenario: Scenario, env: simpy.Environment, travel, trips,
+                       policies, rng: dict) -> tuple[Simulation, object]:
+    """Snap the demand, place stations and cars, and build the :class:`Simulation` (not run).
+
+    Returns the simulation and the trip table it runs (trips off the network dropped).
+    """
+    trips, off_network = setup.snap_trips(trips, travel)
+    if trips.empty:
+        raise EvsumoError("demand: every trip has an end off the road network")
+    size = setup.fleet_size(scenario, trips, travel)
+    lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"])
+    lat, lon = setup.snap_sites(lat, lon, travel, "chargers")
+    p = 1 if scenario.travel.distance == "manhattan" else 2
+    chargers = Chargers(lat, lon, posts, lat_ref=float(np.mean(trips.pickup_lat)),
+                        minkowski_p=p)
+    car_lat, car_lon = setup.car_positions(scenario, size, trips, rng["fleet"])
+    car_lat, car_lon = setup.snap_sites(car_lat, car_lon, travel, "fleet placement")
+    fleet = setup.build_fleet(scenario, car_lat, car_lon, rng["fleet"])
+    for car in range(fleet.size):
+        travel.place(car, float(car_lat[car]), float(car_lon[car]))
+    demand = setup.demand_arrays(trips, travel, chargers, scenario.matching.reserve)
+    sim = Simulation(scenario, env, fleet, chargers, demand, travel, policies,
+                     Recorder(demand.size))
+    sim.counters["trips_dropped_off_network"] = off_network
+    return sim, trips
+
+
 def run_scenario(scenario: Scenario, out: str | Path | None = None,
                  progress: bool | None = None) -> RunResult:
     """Simulate ``scenario`` and write its run folder; partial results are kept on failure."""
@@ -81,24 +108,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
     sim = None
     bar = None
     try:
-        trips, off_network = setup.snap_trips(trips, travel)
-        if trips.empty:
-            raise EvsumoError("demand: every trip has an end off the road network")
-        size = setup.fleet_size(scenario, trips, travel)
-        lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"])
-        lat, lon = setup.snap_sites(lat, lon, travel, "chargers")
-        p = 1 if scenario.travel.distance == "manhattan" else 2
-        chargers = Chargers(lat, lon, posts, lat_ref=float(np.mean(trips.pickup_lat)),
-                            minkowski_p=p)
-        car_lat, car_lon = setup.car_positions(scenario, size, trips, rng["fleet"])
-        car_lat, car_lon = setup.snap_sites(car_lat, car_lon, travel, "fleet placement")
-        fleet = setup.build_fleet(scenario, car_lat, car_lon, rng["fleet"])
-        for car in range(fleet.size):
-            travel.place(car, float(car_lat[car]), float(car_lon[car]))
-        demand = setup.demand_arrays(trips, travel, chargers)
-        sim = Simulation(scenario, env, fleet, chargers, demand, travel, policies,
-                         Recorder(demand.size))
-        sim.counters["trips_dropped_off_network"] = off_network
+        sim, trips = prepare_simulation(scenario, env, travel, trips, policies, rng)
         sim.counters.update(demand_notes)
         show = scenario.output.progress if progress is None else progress
         bar, update = _progress(scenario, show)

@@ -101,15 +101,19 @@ def snap_sites(lat, lon, travel: TravelModel, what: str) -> tuple[np.ndarray, np
     return snapped.lat, snapped.lon
 
 
-def demand_arrays(trips: pd.DataFrame, travel: TravelModel, chargers: Chargers) -> Demand:
-    """The trip table as engine arrays, with estimated trip miles and charger reserve."""
+def demand_arrays(trips: pd.DataFrame, travel: TravelModel, chargers: Chargers,
+                  reserve: str = "nearest_charger") -> Demand:
+    """The trip table as engine arrays, with estimated trip miles and the energy reserve in
+    miles (to the station nearest the drop-off, or none: ``matching.reserve``)."""
     cols = {c: trips[c].to_numpy(float) for c in REQUIRED}
     trip_mi, _ = travel.estimate(cols["pickup_lat"], cols["pickup_lon"],
                                  cols["dropoff_lat"], cols["dropoff_lon"])
-    idx, _ = chargers.nearest(cols["dropoff_lat"], cols["dropoff_lon"], k=1)
-    idx = idx[:, 0]
-    reserve_mi, _ = travel.estimate(cols["dropoff_lat"], cols["dropoff_lon"],
-                                    chargers.lat[idx], chargers.lon[idx])
+    if reserve == "none":
+        reserve_mi = np.zeros(len(trips))
+    else:
+        idx = chargers.nearest(cols["dropoff_lat"], cols["dropoff_lon"], k=1)[0][:, 0]
+        reserve_mi, _ = travel.estimate(cols["dropoff_lat"], cols["dropoff_lon"],
+                                        chargers.lat[idx], chargers.lon[idx])
     return Demand(cols["request_time_s"], cols["pickup_lat"], cols["pickup_lon"],
                   cols["dropoff_lat"], cols["dropoff_lon"], np.asarray(trip_mi, float),
                   np.asarray(reserve_mi, float))

@@ -18,7 +18,7 @@ import numpy as np
 import simpy
 
 from evsumo.domain.fleet import Chargers, Fleet
-from evsumo.domain.states import CarState, TripState
+from evsumo.domain.states import CarState, ChargerState, TripState
 from evsumo.policies.charging import available_chargers
 from evsumo.policies.matching import Candidates
 from evsumo.travel.base import TravelModel
@@ -101,7 +101,7 @@ class Simulation:
 
     def _charger_event(self, charger: int) -> None:
         c = self.chargers
-        state = "BUSY" if c.busy(charger) else "AVAILABLE"
+        state = (ChargerState.BUSY if c.busy(charger) else ChargerState.AVAILABLE).name
         self.rec.event(self.env.now, "charger", state, -1, -1, charger,
                        np.nan, float(c.lat[charger]), float(c.lon[charger]))
 

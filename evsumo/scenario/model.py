@@ -34,7 +34,6 @@ PERCENTILES = (lambda v: len(v) == 2 and 0 <= v[0] < v[1] <= 100,
 BOUNDS = (lambda v: len(v) == 4 and v[0] < v[1] and v[2] < v[3],
           "must be [lat_min, lat_max, lon_min, lon_max] with min < max")
 
-NYC_BOUNDS = (40.57, 40.92, -74.05, -73.75)
 MANHATTAN_BOUNDS = (40.70, 40.88, -74.02, -73.91)
 
 

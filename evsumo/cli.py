@@ -44,35 +44,45 @@ def _add_run(sub) -> None:
     p.set_defaults(func=_cmd_run)
 
 
-def _overrides(args) -> list[str]:
-    """CLI flags as scenario overrides, in the order flags < --set."""
+def scenario_overrides(args) -> list[str]:
+    """The scenario overrides of the flags a command has, before its ``--set`` ones.
+
+    Shared by ``run`` and ``compare`` so a flag means the same in both; flags a command does
+    not define are skipped.
+    """
     out = []
+
+    def flag(name):
+        return getattr(args, name, None)
 
     def put(key, value):
         if value is not None:
             out.append(f"{key}={value!r}" if isinstance(value, str) else f"{key}={value}")
 
-    put("travel.model", "sumo" if args.net else args.travel)
-    put("sumo.net", args.net)
-    put("sumo.mode", args.sumo_mode)
-    if args.sumo_mode == "micro":
+    if hasattr(args, "travel"):   # run: --net implies SUMO travel (compare runs both modes)
+        put("travel.model", "sumo" if args.net else args.travel)
+        put("sumo.net", args.net)
+    put("sumo.mode", flag("sumo_mode"))
+    if flag("sumo_mode") == "micro":
         put("sumo.step_s", 1.0)
-    if args.gui:
+    if flag("gui"):
         out.append("sumo.gui=true")
-    if args.sumo_output:
+    if flag("sumo_output"):
         items = [s.strip() for s in args.sumo_output.split(",") if s.strip()]
         out.append("sumo.outputs=[" + ", ".join(f'"{s}"' for s in items) + "]")
-    put("seed", args.seed)
-    put("fleet.size", args.fleet_size)
-    put("chargers.count", args.chargers)
-    put("duration_h", args.hours)
-    put("matching.policy", args.matching)
-    put("matching.d", args.d)
-    if args.no_progress:
+    put("seed", flag("seed"))
+    put("fleet.size", flag("fleet_size"))
+    if flag("fleet_size") is not None:
+        out.append("fleet.size_from_demand=false")   # an explicit size wins
+    put("chargers.count", flag("chargers"))
+    put("duration_h", flag("hours"))
+    put("matching.policy", flag("matching"))
+    put("matching.d", flag("d"))
+    if flag("no_progress"):
         out.append("output.progress=false")
-    if args.no_plots:
+    if flag("no_plots"):
         out.append("output.plots=false")
-    return out + list(args.set)
+    return out + list(flag("set") or [])
 
 
 def _cmd_run(args) -> int:
@@ -80,7 +90,7 @@ def _cmd_run(args) -> int:
     from evsumo.output.kpis import format_table
     from evsumo.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario, _overrides(args))
+    scenario = load_scenario(args.scenario, scenario_overrides(args))
     result = run_scenario(scenario, out=args.out)
     print(f"{scenario.name}: {scenario.travel.model} travel, {result.kpis['requests']:,} "
           f"requests, {result.wall_s:.1f} s wall")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from evsumo.cli import scenario_overrides
+
 COMPARE_EPILOG = """\
 The SUMO run goes first (it snaps trips and chargers onto the roads); the teleport run replays
 its trips, chargers and fleet with the same seed. Folder: sumo/, teleport/, inputs/, the tables
@@ -35,27 +37,12 @@ def register(subparsers) -> None:
     p.set_defaults(func=_cmd_compare)
 
 
-def _overrides(args: argparse.Namespace) -> list[str]:
-    out = []
-    if args.sumo_mode:
-        out.append(f"sumo.mode={args.sumo_mode!r}")
-        if args.sumo_mode == "micro":
-            out.append("sumo.step_s=1.0")
-    for key, value in (("seed", args.seed), ("duration_h", args.hours),
-                       ("fleet.size", args.fleet_size), ("chargers.count", args.chargers)):
-        if value is not None:
-            out.append(f"{key}={value}")
-    if args.fleet_size is not None:
-        out.append("fleet.size_from_demand=false")
-    if not args.progress:
-        out.append("output.progress=false")
-    return out + list(args.set)
-
-
 def _cmd_compare(args: argparse.Namespace) -> int:
     from evsumo.compare import run_compare
 
-    result = run_compare(args.scenario, _overrides(args), net=args.net, out=args.out,
+    quiet = [] if args.progress else ["output.progress=false"]
+    overrides = quiet + scenario_overrides(args)
+    result = run_compare(args.scenario, overrides, net=args.net, out=args.out,
                          progress=args.progress)
     t = result.tables
     print(f"{result.notes['scenario']}: {result.notes['trips']:,} trips, "

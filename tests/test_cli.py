@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from evsumo.cli import build_parser, main
+from evsumo.cli import build_parser, main, scenario_overrides
 from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
 from evsumo.scenario import load_scenario
 from evsumo.scenario.load import fields_table
@@ -181,3 +181,10 @@ def test_argparse_errors_exit_2_without_traceback(capsys):
         main(["run", str(QUICK), "--hours", "soon"])
     assert info.value.code == 2
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_fleet_size_flag_wins_over_sizing_from_demand():
+    for command in (["run"], ["compare"]):
+        args = build_parser().parse_args(command + ["--fleet-size", "77"])
+        s = load_scenario(None, ["fleet.size_from_demand=true", *scenario_overrides(args)])
+        assert s.fleet.size == 77 and not s.fleet.size_from_demand

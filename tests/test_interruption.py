@@ -7,7 +7,7 @@ import pytest
 from tiny_sim import LAT0, LON0, tiny_sim
 
 from evsumo.domain.states import CarState, TripState
-from evsumo.geo import haversine_mi
+from evsumo.geo import haversine_mi_scalar
 
 S = CarState
 STATION = (LAT0 + 0.02, LON0 + 0.01)
@@ -15,8 +15,10 @@ STATION = (LAT0 + 0.02, LON0 + 0.01)
 TRIP = (0.0, LAT0 - 0.01, LON0, LAT0 - 0.03, LON0)
 
 
-def events(sim, kind: str, car: int):
-    return [e for e in sim.rec.events if e[1] == kind and e[3] == car]
+def events(sim, kind: str, car: int) -> list[tuple]:
+    table = sim.rec.event_table()
+    rows = table[(table["kind"] == kind) & (table["car"] == car)]
+    return list(rows.itertuples(index=False, name=None))
 
 
 def car_states(sim, car: int) -> list[str]:
@@ -34,7 +36,7 @@ def test_interrupting_a_drive_to_the_charger(share):
     origin = (LAT0, LON0)
     sim = tiny_sim([(*origin, 0.5)], [STATION], [TRIP])
     f = sim.fleet
-    miles = float(haversine_mi(*origin, *STATION))
+    miles = haversine_mi_scalar(*origin, *STATION)
     drive_s = miles * seconds_per_mile(sim)
     sim.drive_to_charger(0, 0)
     assert sim.chargers.driving_to[0] == 1
@@ -79,7 +81,7 @@ def test_a_car_driving_to_a_charger_is_ranked_where_it_is_now():
         sim = tiny_sim(cars, [station], [trip],
                        ["matching.available='idle_charging_waiting_driving'",
                         "matching.policy='closest_available'"])
-        drive_s = float(haversine_mi(*cars[0][:2], *station)) * seconds_per_mile(sim)
+        drive_s = haversine_mi_scalar(*cars[0][:2], *station) * seconds_per_mile(sim)
         sim.drive_to_charger(0, 0)
         sim.env.run(until=frac * drive_s)
         sim.match(0)
@@ -165,7 +167,7 @@ def test_interrupting_a_charging_car(queued):
 def test_interrupt_at_the_instant_the_drive_ends():
     """Dispatched exactly when it reaches the station: it is there, but does not queue."""
     sim = tiny_sim([(LAT0, LON0, 0.5)], [STATION], [TRIP])
-    miles = float(haversine_mi(LAT0, LON0, *STATION))
+    miles = haversine_mi_scalar(LAT0, LON0, *STATION)
     sim.drive_to_charger(0, 0)
     sim.env.run(until=miles * seconds_per_mile(sim))
     sim.start_trip(0, 0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 import pandas as pd
 
@@ -15,10 +17,17 @@ SAMPLE_COLUMNS = ["time_s", "idle", "driving_without_passenger", "driving_with_p
 
 
 class Recorder:
-    """Collects rows as tuples during the run (cheap) and turns them into tables at the end."""
+    """Collects rows during the run (cheap) and turns them into tables at the end.
+
+    The event log, by far the longest table (millions of rows), is kept in typed columns
+    (``array``) with ``(kind, state)`` as a small code: building the table is then a copy,
+    where converting millions of row tuples took seconds.
+    """
 
     def __init__(self, n_trips: int):
-        self.events: list[tuple] = []
+        self._event_floats = array("d")     # time_s, soc, lat, lon
+        self._event_ints = array("q")       # (kind, state) code, car, trip, charger
+        self._event_codes: dict[tuple[str, str], int] = {}
         self.legs: list[tuple] = []
         self.sessions: list[tuple] = []
         self.samples: list[tuple] = []
@@ -33,15 +42,27 @@ class Recorder:
               charger: int = -1, soc: float = np.nan, lat: float = np.nan,
               lon: float = np.nan) -> None:
         """One state change of a car, trip or charger."""
-        self.events.append((time_s, kind, state, car, trip, charger, soc, lat, lon))
+        code = self._event_codes.get((kind, state))
+        if code is None:
+            code = self._event_codes[(kind, state)] = len(self._event_codes)
+        self._event_floats.extend((time_s, soc, lat, lon))
+        self._event_ints.extend((code, car, trip, charger))
 
     def event_table(self) -> pd.DataFrame:
-        df = pd.DataFrame.from_records(self.events, columns=EVENT_COLUMNS)
-        for col in ("kind", "state"):
-            df[col] = df[col].astype("category")
-        for col in ("car", "trip", "charger"):
-            df[col] = df[col].astype(np.int32)
-        return df
+        floats = np.frombuffer(self._event_floats, np.float64).reshape(-1, 4)
+        ints = np.frombuffer(self._event_ints, np.int64).reshape(-1, 4)
+        pairs = sorted(self._event_codes, key=self._event_codes.get)
+        codes = ints[:, 0]
+        columns = {"time_s": floats[:, 0].copy()}
+        for i, col in enumerate(("kind", "state")):
+            names = sorted({pair[i] for pair in pairs})
+            lookup = np.array([names.index(pair[i]) for pair in pairs], np.int8)
+            columns[col] = pd.Categorical.from_codes(lookup[codes], names)
+        for i, col in enumerate(("car", "trip", "charger"), start=1):
+            columns[col] = ints[:, i].astype(np.int32)
+        for i, col in enumerate(("soc", "lat", "lon"), start=1):
+            columns[col] = floats[:, i].copy()
+        return pd.DataFrame(columns, columns=EVENT_COLUMNS)
 
     def leg_table(self) -> pd.DataFrame:
         df = pd.DataFrame.from_records(self.legs, columns=LEG_COLUMNS)

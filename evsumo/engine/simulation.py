@@ -77,8 +77,12 @@ class Simulation:
         self._stranded = np.zeros(fleet.size, bool)   # idle, and cannot reach any station
         # The charging policy only needs rerunning after a car became idle or a station freed
         # room (or C(t) changed): otherwise it would make exactly the choices it made last time.
+        # It looks only at the idle cars it has not placed yet (``_to_place``: those that became
+        # idle since, and those it could not place last time); a new C(t) makes it look at
+        # every idle car.
         self._charging_stale = True
         self._last_c_t = float("nan")
+        self._to_place: set[int] = set()
         self._after_arrival = getattr(policies.selector, "after_arrival", None)
         self._min_kwh = scenario.matching.min_soc * fleet.battery_kwh
 
@@ -88,8 +92,11 @@ class Simulation:
         f.state[car] = state
         if state == IDLE:
             self._charging_stale = True
+            self._to_place.add(car)
+        else:
+            self._to_place.discard(car)
         self.rec.event(self.env.now, "car", STATE_NAMES[state], car, trip, charger,
-                       float(f.soc[car]), float(f.lat[car]), float(f.lon[car]))
+                       f.soc[car], f.lat[car], f.lon[car])
 
     def _trip_state(self, trip: int, state: TripState, car: int = -1, reason: str = "") -> None:
         self.rec.trip_state[trip] = state
@@ -97,13 +104,13 @@ class Simulation:
             self.rec.trip_reason[trip] = reason
         d = self.demand
         self.rec.event(self.env.now, "trip", state.name, car, trip, -1, np.nan,
-                       float(d.pickup_lat[trip]), float(d.pickup_lon[trip]))
+                       d.pickup_lat[trip], d.pickup_lon[trip])
 
     def _charger_event(self, charger: int) -> None:
         c = self.chargers
         state = (ChargerState.BUSY if c.busy(charger) else ChargerState.AVAILABLE).name
         self.rec.event(self.env.now, "charger", state, -1, -1, charger,
-                       np.nan, float(c.lat[charger]), float(c.lon[charger]))
+                       np.nan, c.lat[charger], c.lon[charger])
 
     def _consume(self, car: int, miles: float) -> None:
         f = self.fleet
@@ -146,15 +153,16 @@ class Simulation:
         mask = self.policies.available(f, self.env.now, cfg)
         if not self.charge_cfg.interruption:
             mask &= f.state == IDLE
-        cars = np.flatnonzero(mask)
+        cars = mask.nonzero()[0]
         chosen = -1
         if cars.size:
             lat, lon, soc = self._positions_now(cars)
             pickup_mi, pickup_s = self.travel.estimate(lat, lon, d.pickup_lat[trip],
                                                        d.pickup_lon[trip])
-            need = (pickup_mi + d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi
-            cand = Candidates(cars, pickup_mi, pickup_s, soc,
-                              soc * f.battery_kwh - need >= self._min_kwh)
+            # enough energy for pickup + trip + reserve, keeping min_soc
+            spare_kwh = soc * f.battery_kwh - pickup_mi * f.kwh_per_mi
+            need_kwh = (d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi + self._min_kwh
+            cand = Candidates(cars, pickup_mi, pickup_s, soc, spare_kwh >= need_kwh)
             i = self.policies.selector.select(cand)
             chosen = int(cars[i]) if i >= 0 else -1
         if self._after_arrival is not None:
@@ -172,10 +180,11 @@ class Simulation:
         charging cars hold what they charged so far (as interrupting them would credit)."""
         f = self.fleet
         lat, lon, soc = f.lat[cars], f.lon[cars], f.soc[cars]
-        plugged = np.flatnonzero(f.state[cars] == CHARGING)
+        state = f.state[cars]
+        plugged = (state == CHARGING).nonzero()[0]
         if plugged.size:
             soc[plugged] += self._charged_kwh(cars[plugged]) / f.battery_kwh
-        moving = np.flatnonzero(f.state[cars] == TO_CHARGER)
+        moving = (state == TO_CHARGER).nonzero()[0]
         for i in moving.tolist():
             car = int(cars[i])
             now = self.travel.where(f.leg[car])
@@ -239,11 +248,16 @@ class Simulation:
         """Paper §5.2: idle cars with SoC ≤ C(t) go to an available, reachable charger."""
         f, ch, cfg = self.fleet, self.chargers, self.charge_cfg
         c_t = self.policies.threshold.value(self.env.now)
-        if not self._charging_stale and c_t == self._last_c_t:
-            return                    # no new idle car, no freed station: the same outcome
+        if c_t == self._last_c_t:
+            if not self._to_place or not self._charging_stale:
+                return          # no idle car to place, or nothing changed: the same outcome
+            cars = np.fromiter(self._to_place, np.intp, len(self._to_place))
+            cars.sort()
+        else:
+            cars = np.flatnonzero(f.state == IDLE)
         self._charging_stale, self._last_c_t = False, c_t
-        cars = np.flatnonzero((f.state == IDLE) & (f.soc <= c_t) & (f.soc < cfg.target_soc)
-                              & ~self._stranded)
+        cars = cars[(f.soc[cars] <= c_t) & (f.soc[cars] < cfg.target_soc) & ~self._stranded[cars]]
+        self._to_place = set(cars.tolist())   # cars leave it as they are sent
         if cars.size == 0:
             return
         cars = cars[np.argsort(f.soc[cars], kind="stable")]   # the emptiest batteries first
@@ -380,9 +394,11 @@ class Simulation:
             f.charger[car] = -1
         elif state == CHARGING:
             f.process[car].interrupt()
-            self._end_charge(car, charger, float(self._charged_kwh(car)), "interrupted")
+            kwh = min(f.charge_kw * (self.env.now - f.charge_start_s[car]) / 3600.0,
+                      (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh)
+            self._end_charge(car, charger, max(float(kwh), 0.0), "interrupted")
         self.rec.event(self.env.now, "interrupt", STATE_NAMES[state], car, -1, charger,
-                       float(f.soc[car]), float(f.lat[car]), float(f.lon[car]))
+                       f.soc[car], f.lat[car], f.lon[car])
         self._set_state(car, IDLE, charger=charger)
         if state == CHARGING:
             self.serve_queue(charger)

@@ -82,14 +82,14 @@ class ClosestAvailableCharger:
     def choose(self, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
                available: np.ndarray) -> np.ndarray:
         """Station index per car, or -1 when none is acceptable."""
-        ok = np.flatnonzero(available)
-        if ok.size == 0:
+        if not available.any():
             return np.full(len(lat), -1)
         xy = to_local_xy_mi(lat, lon, chargers.lat_ref)
-        if len(xy) * ok.size <= 50_000:  # a few cars: a direct distance matrix is cheapest
-            diff = np.abs(xy[:, None, :] - chargers.xy[ok][None, :, :])
-            dist = diff.sum(axis=2) if chargers.p == 1 else np.hypot(diff[..., 0], diff[..., 1])
-            return ok[np.argmin(dist, axis=1)]
+        if len(xy) * chargers.size <= 50_000:  # a few cars: a direct distance matrix is cheapest
+            dx, dy = xy[:, :1] - chargers.xy[:, 0], xy[:, 1:] - chargers.xy[:, 1]
+            dist = np.abs(dx) + np.abs(dy) if chargers.p == 1 else np.hypot(dx, dy)
+            return np.where(available, dist, np.inf).argmin(axis=1)
+        ok = np.flatnonzero(available)
         _, idx = cKDTree(chargers.xy[ok]).query(xy, k=1, p=chargers.p)
         return ok[np.asarray(idx).reshape(-1)]
 

@@ -9,7 +9,7 @@ also define ``after_arrival(fleet, now_s, matched)`` (adaptive d uses it) and ex
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -19,8 +19,7 @@ from evsumo.policies.registry import SELECTORS
 from evsumo.scenario.model import MatchingSection
 
 
-@dataclass(frozen=True)
-class Candidates:
+class Candidates(NamedTuple):
     """The available cars of one request, with their pickup estimates and SoC feasibility."""
 
     car: np.ndarray
@@ -32,10 +31,7 @@ class Candidates:
     def nearest(self, k: int) -> np.ndarray:
         """Indices of the ``k`` cars with the shortest pickup estimate, closest first."""
         n = len(self.car)
-        if k >= n:
-            part = np.arange(n)
-        else:
-            part = np.argpartition(self.pickup_s, k - 1)[:k]
+        part = np.arange(n) if k >= n else self.pickup_s.argpartition(k - 1)[:k]
         return part[np.lexsort((self.car[part], self.pickup_s[part]))]
 
 

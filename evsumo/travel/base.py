@@ -13,13 +13,13 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import simpy
 
 
-@dataclass(frozen=True)
-class LegResult:
+class LegResult(NamedTuple):
     """How a leg ended: distance driven, time taken, where the car is now.
 
     ``failed`` is ``None`` for a normal arrival, else a short reason (``"unroutable"``,
@@ -33,7 +33,7 @@ class LegResult:
     failed: str | None = None
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, slots=True)
 class Leg:
     """One drive of one car, from its position to a target."""
 

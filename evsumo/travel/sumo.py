@@ -33,6 +33,7 @@ from evsumo.network.build import resolve_net, sumo_binary
 from evsumo.network.snap import RoadIndex, SnapReport
 from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
+from evsumo.travel.sumo_speed import HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
 
 FLEET_TYPE = "evsumo_fleet"
@@ -65,7 +66,9 @@ class SumoTravel(TravelModel):
                  step_s: float = 5.0, routing: str = "astar", snap_max_m: float = 200.0,
                  gui: bool = False, outputs: tuple[str, ...] = (),
                  background: BackgroundTraffic | None = None,
+                 speed_factor: HourlySpeedFactor | None = None,
                  extra_args: tuple[str, ...] = (), seed: int = 0):
+        """``speed_factor``: mean speed factor of all vehicles per hour (default SUMO's)."""
         if mode not in ("meso", "micro"):
             raise EvsumoError(f"sumo.mode must be 'meso' or 'micro', got {mode!r}")
         if unknown := [o for o in outputs if o not in OUTPUTS]:
@@ -80,6 +83,7 @@ class SumoTravel(TravelModel):
         self.mode, self.step_s, self.routing = mode, float(step_s), routing
         self.snap_max_m, self.gui, self.outputs = float(snap_max_m), gui, tuple(outputs)
         self.background = background or BackgroundTraffic()
+        self.speed_factor = speed_factor or HourlySpeedFactor()
         self.extra_args, self.seed = tuple(extra_args), int(seed)
         net = sumolib.net.readNet(str(self.net_file), withInternal=False, withPrograms=False)
         self.roads = RoadIndex(net)
@@ -191,6 +195,7 @@ class SumoTravel(TravelModel):
         self._sumo = sumo
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", FLEET_TYPE)
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", BACKGROUND_TYPE)
+        self.speed_factor.apply(sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
         self.background.bind(self.roads.edge_ids, self.roads.edge_length)
         env.process(self._stepper())
 
@@ -417,6 +422,7 @@ class SumoTravel(TravelModel):
             self._wall["sumo_step_s_wall"] += time.perf_counter() - t0
         self._sumo_t = self._sumo.simulation.getTime()
         self._counters["sumo_steps"] += 1
+        self.speed_factor.apply(self._sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
 
     def _collect(self) -> None:
         """After one step: fire arrivals, count teleports, detect vanished fleet vehicles."""

@@ -11,8 +11,8 @@ The SUMO run goes first (it snaps trips and chargers onto the roads); the telepo
 its trips, chargers and fleet with the same seed. Folder: sumo/, teleport/, inputs/, the tables
 as CSV (kpis_side_by_side, ratio_overall, ratio_by_hour, ratio_by_distance,
 pickup_distribution, service_by_hour, error_vs_recorded), leg_pairs.parquet, compare.json, PNGs
-and report.html (self-contained). A calibrated background-traffic profile beside the network
-(networks/NAME/traffic.toml, `evsumo net calibrate-traffic`) is used when present.
+and report.html (self-contained). A calibrated traffic profile (speed factor and background
+rate per hour, networks/NAME/traffic.toml, `evsumo net calibrate-traffic`) is used when present.
 """
 
 
@@ -46,8 +46,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                          progress=args.progress)
     t = result.tables
     print(f"{result.notes['scenario']}: {result.notes['trips']:,} trips, "
-          f"{result.notes['fleet_size']:,} cars, net {result.notes['net']}; background "
-          f"traffic: {result.notes.get('traffic') or 'none'}")
+          f"{result.notes['fleet_size']:,} cars, net {result.notes['net']}; traffic: "
+          f"{result.notes.get('traffic') or 'no calibrated profile'}")
     kp = t["kpis_side_by_side"][["label", "teleport", "sumo", "sumo_minus_teleport"]]
     print(kp.to_string(index=False, float_format=lambda v: f"{v:,.2f}"))
     print("\nleg time SUMO / teleport:")

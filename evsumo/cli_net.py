@@ -71,22 +71,28 @@ def _info(args: argparse.Namespace) -> int:
 def _add_calibrate_traffic(subparsers) -> None:
     p = subparsers.add_parser(
         "calibrate-traffic",
-        help="fit background traffic per hour so SUMO taxi speeds match the TLC's",
-        description="Per hour of day, bisect the random background-traffic rate so that the "
-        "median speed of probe taxi trips in SUMO matches the TLC sample's median trip speed "
-        "for that hour (within --tolerance); write networks/NAME/traffic.toml, which `run` and "
-        "`compare` then use for sumo.background_rate_per_h.")
+        help="fit a speed factor (and background traffic) per hour so SUMO taxi speeds match "
+             "the TLC's",
+        description="Per hour of day, search the vehicles' mean SUMO speed factor so that the "
+        "median speed of probe taxi trips (the hour's TLC origin-destination pairs) in SUMO "
+        "matches the TLC sample's median trip speed for that hour (within --tolerance), with "
+        "random background traffic at --background-peak scaled by the hour's TLC pick-ups; "
+        "write networks/NAME/traffic.toml, which `run` and `compare` then apply (both levers) "
+        "when the scenario sets no background traffic.")
     p.add_argument("name", help="network name under networks/ (e.g. manhattan)")
     p.add_argument("--trips", required=True, metavar="SAMPLE",
-                   help="TLC trip file (Parquet/CSV; relative paths against $EVSUMO_DATA)")
-    p.add_argument("--hours", default="all", help="hours of day to fit, e.g. 0-23 or 7,8,17 "
-                   "(default all; others interpolated)")
+                   help="TLC trip file (Parquet/CSV; relative paths against $EVSUMO_DATA), "
+                        "e.g. tlc/samples/yellow_tripdata_2025-02_sample5k.parquet")
+    p.add_argument("--hours", default="all", help="hours of day to verify with probe runs, "
+                   "e.g. 0-23 or 7,8,17 (default all; others keep the curve's prediction)")
     p.add_argument("--tolerance", type=float, default=0.10, help="relative speed tolerance")
     p.add_argument("--probes", type=int, default=300, help="probe taxi trips per probe run")
-    p.add_argument("--iterations", type=int, default=5, help="bisection steps per hour")
-    p.add_argument("--max-rate", type=float, default=8000.0,
-                   help="upper bound of the background rate, vehicles/h")
-    p.add_argument("--time-budget-min", type=float, default=15.0,
+    p.add_argument("--iterations", type=int, default=4, help="probe runs per hour at most")
+    p.add_argument("--background-peak", type=float, default=0.0, metavar="VEH_PER_H",
+                   help="random background trips per hour in the busiest TLC hour, scaled by "
+                        "pick-ups in the others (default 0: none; each 1,000 veh/h adds ~20 s "
+                        "per probe run on Manhattan)")
+    p.add_argument("--time-budget-min", type=float, default=30.0,
                    help="stop verifying hours after this many minutes")
     p.add_argument("--networks", type=Path, metavar="DIR", help="folder of regions")
     p.add_argument("--seed", type=int, default=1)
@@ -98,9 +104,9 @@ def _cmd_calibrate_traffic(args: argparse.Namespace) -> int:
 
     result = calibrate_traffic(args.name, args.trips, hours=parse_hours(args.hours),
                                tolerance=args.tolerance, probes=args.probes,
-                               iterations=args.iterations, max_rate=args.max_rate,
+                               iterations=args.iterations, background_peak=args.background_peak,
                                budget_s=args.time_budget_min * 60.0, root=args.networks,
-                               seed=args.seed, log=print)
+                               seed=args.seed, log=lambda msg: print(msg, flush=True))
     print(result.summary())
     print(f"written: {result.path}")
     return 0

@@ -133,13 +133,13 @@ def write_report(result, scenario) -> Path:
     for name, (_, png) in images.items():
         (out / name).write_bytes(png)
     n = result.notes
-    traffic = n.get("traffic") or "none configured in the scenario"
+    traffic = n.get("traffic") or "no calibrated profile"
     bg = result.sumo.kpis.get("background_inserted", 0)
     head = (f"<h1>evsumo compare: {html.escape(str(n.get('scenario')))}</h1>"
             f"<p>Network <code>{html.escape(str(n.get('net')))}</code>, SUMO "
             f"{html.escape(scenario.sumo.mode)} (step {scenario.sumo.step_s:g} s), seed "
             f"{n.get('seed')}, {scenario.duration_h:g} h from {scenario.start:%Y-%m-%d %H:%M}; "
-            f"background traffic: {html.escape(str(traffic))} ({bg:,} vehicles inserted).</p>"
+            f"traffic: {html.escape(str(traffic))}; {bg:,} background vehicles inserted.</p>"
             f"<p>Identical inputs: {n.get('trips'):,} trips "
             f"({n.get('trips_dropped_off_network')} dropped off the network in both), "
             f"{n.get('fleet_size'):,} cars (placement {n.get('fleet_placement')}; same "

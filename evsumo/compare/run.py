@@ -113,7 +113,7 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
     teleport = run_scenario(tele_scn, out=out_dir / "teleport", progress=progress)
 
     notes = same_inputs_check(sumo_scn, tele_scn, sumo, teleport, trips, size)
-    notes.update(traffic=sumo.kpis.get("background_profile", ""),
+    notes.update(traffic=sumo.kpis.get("traffic_profile", ""),
                  net=sumo_scn.sumo.net, scenario=base.name, seed=base.seed,
                  demand_source=sumo_scn.demand.source,
                  sumo_wall_s=sumo.wall_s, teleport_wall_s=teleport.wall_s)

@@ -134,6 +134,9 @@ class SumoSection:
                                   "[\"tripinfo\", \"fcd\"]")
     background_file: str = _f("", "route/trip file of background (non-fleet) traffic")
     background_rate_per_h: float = _f(0.0, "random background trips per hour", NON_NEGATIVE)
+    traffic_profile: bool = _f(True, "use networks/NAME/traffic.toml (`evsumo net "
+                               "calibrate-traffic`: background rate and speed factor per hour) "
+                               "when no background traffic is set")
     extra_args: tuple[str, ...] = _f((), "extra sumo command-line arguments")
 
 

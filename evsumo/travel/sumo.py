@@ -67,8 +67,9 @@ class SumoTravel(TravelModel):
                  gui: bool = False, outputs: tuple[str, ...] = (),
                  background: BackgroundTraffic | None = None,
                  speed_factor: HourlySpeedFactor | None = None,
-                 extra_args: tuple[str, ...] = (), seed: int = 0):
-        """``speed_factor``: mean speed factor of all vehicles per hour (default SUMO's)."""
+                 extra_args: tuple[str, ...] = (), seed: int = 0, traffic_profile: str = ""):
+        """``speed_factor``: mean speed factor of all vehicles per hour (default SUMO's);
+        ``traffic_profile``: where background and speed factor come from, for the KPIs."""
         if mode not in ("meso", "micro"):
             raise EvsumoError(f"sumo.mode must be 'meso' or 'micro', got {mode!r}")
         if unknown := [o for o in outputs if o not in OUTPUTS]:
@@ -84,6 +85,7 @@ class SumoTravel(TravelModel):
         self.snap_max_m, self.gui, self.outputs = float(snap_max_m), gui, tuple(outputs)
         self.background = background or BackgroundTraffic()
         self.speed_factor = speed_factor or HourlySpeedFactor()
+        self.traffic_profile = traffic_profile
         self.extra_args, self.seed = tuple(extra_args), int(seed)
         net = sumolib.net.readNet(str(self.net_file), withInternal=False, withPrograms=False)
         self.roads = RoadIndex(net)
@@ -118,22 +120,25 @@ class SumoTravel(TravelModel):
         net = resolve_net(name, scenario.data_dir)
         bg_file = scenario.resolve(s.background_file) if s.background_file else None
         profile = None
-        if bg_file is None and s.background_rate_per_h == 0 and not is_file:
-            from evsumo.network.traffic import load_profile  # the calibrated level, if any
+        if (s.traffic_profile and bg_file is None and s.background_rate_per_h == 0
+                and not is_file):
+            from evsumo.network.traffic import load_profile  # the calibrated traffic, if any
 
             profile = load_profile(name, net)
-        if profile is not None:
-            start_h = scenario.start.hour + scenario.start.minute / 60.0
-            background = BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h, start_h,
-                                           source=str(profile.path))
-            print(f"note: background traffic from {profile.path} (calibrated per hour, "
-                  f"{min(profile.rate_per_h):,.0f}-{max(profile.rate_per_h):,.0f} veh/h); "
-                  f"set sumo.background_rate_per_h to override")
-        else:
-            background = BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)
+        if profile is None:
+            return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
+                       snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
+                       background=BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1),
+                       extra_args=s.extra_args, seed=seed)
+        start_h = scenario.start.hour + scenario.start.minute / 60.0
+        source = f"{profile.path} ({profile.describe()})"
+        print(f"note: traffic from {source}; sumo.traffic_profile = false or a background "
+              f"rate turns it off")
         return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
-                   snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs, background=background,
-                   extra_args=s.extra_args, seed=seed)
+                   snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
+                   background=BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h, start_h),
+                   speed_factor=HourlySpeedFactor(profile.speed_factor, start_h),
+                   extra_args=s.extra_args, seed=seed, traffic_profile=source)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -323,7 +328,7 @@ class SumoTravel(TravelModel):
                 "snap_points": sum(r.points for r in self._snap_reports),
                 "snap_dropped": dropped,
                 "background_inserted": self.background.inserted,
-                "background_profile": self.background.source,
+                "traffic_profile": self.traffic_profile,
                 "sumo_dead": self._dead}
 
     # ------------------------------------------------------------------ internals

@@ -22,10 +22,9 @@ class BackgroundTraffic:
     """Inserts non-fleet cars; the co-simulation calls :meth:`step` before every SUMO step."""
 
     def __init__(self, route_file: Path | None = None, rate_per_h: float = 0.0, seed: int = 0,
-                 hourly_rate_per_h: Sequence[float] | None = None, start_hour: float = 0.0,
-                 source: str = ""):
+                 hourly_rate_per_h: Sequence[float] | None = None, start_hour: float = 0.0):
         """``hourly_rate_per_h`` (24 values, local hours 0-23) replaces ``rate_per_h``;
-        SUMO time 0 is local hour ``start_hour``; ``source`` says where the profile is from."""
+        SUMO time 0 is local hour ``start_hour``."""
         if route_file is not None and not route_file.is_file():
             raise EvsumoError(f"background traffic file not found: {route_file}")
         if rate_per_h < 0:
@@ -41,7 +40,6 @@ class BackgroundTraffic:
         self.rate_per_h = float(rate_per_h)
         self.hourly_rate_per_h = hourly
         self.start_s = float(start_hour) * 3600.0
-        self.source = source
         self._rng = np.random.default_rng(seed)
         self._edges: np.ndarray | None = None
         self._weights: np.ndarray | None = None

@@ -90,7 +90,7 @@ def _add_calibrate_traffic(subparsers) -> None:
     p.add_argument("--iterations", type=int, default=4, help="probe runs per hour at most")
     p.add_argument("--background-peak", type=float, default=0.0, metavar="VEH_PER_H",
                    help="random background trips per hour in the busiest TLC hour, scaled by "
-                        "pick-ups in the others (default 0: none; each 1,000 veh/h adds ~20 s "
+                        "pick-ups in the others (default 0: none; each 1,000 veh/h adds ~10-20 s "
                         "per probe run on Manhattan)")
     p.add_argument("--time-budget-min", type=float, default=30.0,
                    help="stop verifying hours after this many minutes")

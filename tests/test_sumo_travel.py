@@ -112,7 +112,7 @@ def test_many_cars_meso_and_leg_table(grid, harness, tmp_path):
     assert all(d >= 0 and t >= 0 for _, _, d, t, _ in out)
     h.travel.close()
     csv = (tmp_path / "run0" / "sumo_speed_by_hour.csv").read_text().splitlines()
-    assert csv[0].startswith("hour,network_mean_speed_mph") and len(csv) >= 2
+    assert csv[0].startswith("hour,local_hour,network_mean_speed_mph") and len(csv) >= 2
 
 
 def test_micro_mode(grid, harness):

@@ -160,7 +160,7 @@ def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
     rates[8], factors[8] = 3600.0, 0.5
     (net.parent / "traffic.toml").write_text(
         f'net_sha256 = "{file_sha256(net)}"\n[hours]\nrate_per_h = {rates}\n'
-        f"speed_factor = {factors}\n")
+        f"speed_factor = {factors}\ntarget_mph = {[float(h) for h in range(24)]}\n")
     monkeypatch.setenv("EVSUMO_NETWORKS", str(root))
     base = ["travel.model='sumo'", "sumo.net='gridtown'", "start=2024-05-01T08:00:00",
             "duration_h=0.25", "fleet.size=5", "chargers.count=2", "demand.rate_per_min=1.0",
@@ -176,6 +176,10 @@ def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
     assert got["fleet"] and got["background"]
     for values in got.values():  # the 08:00 mean of 0.5, with SUMO's 10% spread
         assert 0.45 < np.mean(values) < 0.55
+    by_hour = pd.read_csv(tmp_path / "run" / "sumo_speed_by_hour.csv")
+    first = by_hour.iloc[0]
+    assert (first["local_hour"], first["speed_factor"], first["target_mph"]) == (8, 0.5, 8.0)
+    assert first["trip_legs"] > 0 and first["trip_median_mph"] > 0
     for extra, out in [("sumo.background_rate_per_h=1.0", "run2"),
                        ("sumo.traffic_profile=false", "run3")]:
         kpis = run_scenario(load_scenario(None, [*base, extra]), out=tmp_path / out,

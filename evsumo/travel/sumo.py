@@ -67,9 +67,12 @@ class SumoTravel(TravelModel):
                  gui: bool = False, outputs: tuple[str, ...] = (),
                  background: BackgroundTraffic | None = None,
                  speed_factor: HourlySpeedFactor | None = None,
-                 extra_args: tuple[str, ...] = (), seed: int = 0, traffic_profile: str = ""):
+                 extra_args: tuple[str, ...] = (), seed: int = 0, start_hour: float = 0.0,
+                 traffic_profile: str = "", target_mph: tuple[float, ...] = ()):
         """``speed_factor``: mean speed factor of all vehicles per hour (default SUMO's);
-        ``traffic_profile``: where background and speed factor come from, for the KPIs."""
+        ``start_hour``: local hour of day at time 0; ``traffic_profile``: where background
+        and speed factor come from, and ``target_mph`` its 24 hourly TLC targets, for the
+        outputs."""
         if mode not in ("meso", "micro"):
             raise EvsumoError(f"sumo.mode must be 'meso' or 'micro', got {mode!r}")
         if unknown := [o for o in outputs if o not in OUTPUTS]:
@@ -85,7 +88,8 @@ class SumoTravel(TravelModel):
         self.snap_max_m, self.gui, self.outputs = float(snap_max_m), gui, tuple(outputs)
         self.background = background or BackgroundTraffic()
         self.speed_factor = speed_factor or HourlySpeedFactor()
-        self.traffic_profile = traffic_profile
+        self.start_hour, self.traffic_profile = float(start_hour), traffic_profile
+        self.target_mph = tuple(target_mph)
         self.extra_args, self.seed = tuple(extra_args), int(seed)
         net = sumolib.net.readNet(str(self.net_file), withInternal=False, withPrograms=False)
         self.roads = RoadIndex(net)
@@ -96,6 +100,7 @@ class SumoTravel(TravelModel):
         self._driving: dict[str, Leg] = {}  # SUMO vehicle id -> leg
         self._snap_reports: list[SnapReport] = []
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
+        self._trip_mph: dict[int, list[float]] = {}  # hour -> speeds of trip legs
         self._counters = {"sumo_legs": 0, "sumo_steps": 0, "sumo_teleports": 0,
                           "sumo_fleet_teleports": 0, "unroutable_legs": 0,
                           "vanished_vehicles": 0, "sumo_errors": 0, "far_points": 0}
@@ -125,12 +130,12 @@ class SumoTravel(TravelModel):
             from evsumo.network.traffic import load_profile  # the calibrated traffic, if any
 
             profile = load_profile(name, net)
+        start_h = scenario.start.hour + scenario.start.minute / 60.0
         if profile is None:
             return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
                        snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
                        background=BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1),
-                       extra_args=s.extra_args, seed=seed)
-        start_h = scenario.start.hour + scenario.start.minute / 60.0
+                       extra_args=s.extra_args, seed=seed, start_hour=start_h)
         source = f"{profile.path} ({profile.describe()})"
         print(f"note: traffic from {source}; sumo.traffic_profile = false or a background "
               f"rate turns it off")
@@ -138,7 +143,8 @@ class SumoTravel(TravelModel):
                    snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
                    background=BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h, start_h),
                    speed_factor=HourlySpeedFactor(profile.speed_factor, start_h),
-                   extra_args=s.extra_args, seed=seed, traffic_profile=source)
+                   extra_args=s.extra_args, seed=seed, start_hour=start_h,
+                   traffic_profile=source, target_mph=profile.target_mph)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -459,10 +465,14 @@ class SumoTravel(TravelModel):
         metres = sum(self._length(e) for e in edges) - o_pos - self._length(edges[-1]) + d_pos
         duration = self.env.now - leg.start_s
         self._pos[leg.car] = (d_edge, d_pos)
-        hour = self._hourly.setdefault(int(self.env.now // 3600), [0, 0.0, 0.0])
+        started = int(leg.start_s // 3600)
+        hour = self._hourly.setdefault(started, [0, 0.0, 0.0])
         hour[0] += 1
         hour[1] += metres
         hour[2] += duration
+        if leg.kind == "trip" and duration > 0:
+            self._trip_mph.setdefault(started, []).append(
+                metres / METERS_PER_MILE / (duration / 3600.0))
         self._finish(leg, LegResult(metres / METERS_PER_MILE, duration, leg.dest[0], leg.dest[1]))
 
     def _die(self, reason: str) -> None:
@@ -473,7 +483,12 @@ class SumoTravel(TravelModel):
         raise EvsumoError(reason)
 
     def _write_speed_by_hour(self, run_dir: Path) -> None:
-        """Network mean speed per hour (SUMO edgeData, all vehicles) beside the fleet's legs."""
+        """Network mean speed per hour (SUMO edgeData, all vehicles) beside the fleet's legs.
+
+        ``hour`` counts from the run's start (edgeData intervals); fleet legs count in the
+        hour they started; ``trip_median_mph`` (trip legs) is what the traffic calibration
+        matches to ``target_mph`` (the profile's TLC median for that local hour).
+        """
         network: dict[int, list[float]] = {}
         edgedata = run_dir / _EDGEDATA_FILE
         if edgedata.exists():
@@ -488,10 +503,18 @@ class SumoTravel(TravelModel):
         mps_to_mph = 3600.0 / METERS_PER_MILE
         with open(run_dir / "sumo_speed_by_hour.csv", "w", newline="") as fh:
             out = csv.writer(fh)
-            out.writerow(["hour", "network_mean_speed_mph", "fleet_legs", "fleet_leg_speed_mph"])
+            out.writerow(["hour", "local_hour", "network_mean_speed_mph", "fleet_legs",
+                          "fleet_leg_speed_mph", "trip_legs", "trip_median_mph",
+                          "speed_factor", "target_mph"])
             for hour in sorted(set(network) | set(self._hourly)):
                 speed, sampled = network.get(hour, (0.0, 0.0))
                 legs, metres, seconds = self._hourly.get(hour, (0, 0.0, 0.0))
-                out.writerow([hour,
+                trips = self._trip_mph.get(hour, [])
+                local = int(self.start_hour + hour) % 24
+                target = self.target_mph[local] if len(self.target_mph) == 24 else None
+                out.writerow([hour, local,
                               f"{speed / sampled * mps_to_mph:.2f}" if sampled else "",
-                              legs, f"{metres / seconds * mps_to_mph:.2f}" if seconds else ""])
+                              legs, f"{metres / seconds * mps_to_mph:.2f}" if seconds else "",
+                              len(trips), f"{np.median(trips):.2f}" if trips else "",
+                              f"{self.speed_factor.factor_at(hour * 3600.0):.3f}",
+                              f"{target:.2f}" if target is not None else ""])

@@ -378,7 +378,12 @@ def calibrate_traffic(name: str, trips: str | Path, *, hours: Iterable[int] = ra
     runs = {"n": 0}
 
     def od_sample(frame: pd.DataFrame) -> pd.DataFrame:
-        pick = rng.choice(len(frame), size=probes, replace=len(frame) < probes)
+        """``probes`` OD pairs: a random subset, or every trip equally often when fewer."""
+        n = len(frame)
+        if n >= probes:
+            return frame.iloc[rng.choice(n, size=probes, replace=False)]
+        pick = np.concatenate([np.repeat(np.arange(n), probes // n),
+                               rng.choice(n, size=probes % n, replace=False)])
         return frame.iloc[pick]
 
     def run_probe(rate: float, factor: float, od: pd.DataFrame, what: str) -> ProbeResult:

@@ -33,6 +33,7 @@ from evsumo.network.build import resolve_net, sumo_binary
 from evsumo.network.snap import RoadIndex, SnapReport
 from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
+from evsumo.travel.sumo_speed import HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
 
 FLEET_TYPE = "evsumo_fleet"
@@ -65,7 +66,13 @@ class SumoTravel(TravelModel):
                  step_s: float = 5.0, routing: str = "astar", snap_max_m: float = 200.0,
                  gui: bool = False, outputs: tuple[str, ...] = (),
                  background: BackgroundTraffic | None = None,
-                 extra_args: tuple[str, ...] = (), seed: int = 0):
+                 speed_factor: HourlySpeedFactor | None = None,
+                 extra_args: tuple[str, ...] = (), seed: int = 0, start_hour: float = 0.0,
+                 traffic_profile: str = "", target_mph: tuple[float, ...] = ()):
+        """``speed_factor``: mean speed factor of all vehicles per hour (default SUMO's);
+        ``start_hour``: local hour of day at time 0; ``traffic_profile``: where background
+        and speed factor come from, and ``target_mph`` its 24 hourly TLC targets, for the
+        outputs."""
         if mode not in ("meso", "micro"):
             raise EvsumoError(f"sumo.mode must be 'meso' or 'micro', got {mode!r}")
         if unknown := [o for o in outputs if o not in OUTPUTS]:
@@ -80,6 +87,9 @@ class SumoTravel(TravelModel):
         self.mode, self.step_s, self.routing = mode, float(step_s), routing
         self.snap_max_m, self.gui, self.outputs = float(snap_max_m), gui, tuple(outputs)
         self.background = background or BackgroundTraffic()
+        self.speed_factor = speed_factor or HourlySpeedFactor()
+        self.start_hour, self.traffic_profile = float(start_hour), traffic_profile
+        self.target_mph = tuple(target_mph)
         self.extra_args, self.seed = tuple(extra_args), int(seed)
         net = sumolib.net.readNet(str(self.net_file), withInternal=False, withPrograms=False)
         self.roads = RoadIndex(net)
@@ -90,6 +100,7 @@ class SumoTravel(TravelModel):
         self._driving: dict[str, Leg] = {}  # SUMO vehicle id -> leg
         self._snap_reports: list[SnapReport] = []
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
+        self._trip_mph: dict[int, list[float]] = {}  # hour -> speeds of trip legs
         self._counters = {"sumo_legs": 0, "sumo_steps": 0, "sumo_teleports": 0,
                           "sumo_fleet_teleports": 0, "unroutable_legs": 0,
                           "vanished_vehicles": 0, "sumo_errors": 0, "far_points": 0}
@@ -114,22 +125,26 @@ class SumoTravel(TravelModel):
         net = resolve_net(name, scenario.data_dir)
         bg_file = scenario.resolve(s.background_file) if s.background_file else None
         profile = None
-        if bg_file is None and s.background_rate_per_h == 0 and not is_file:
-            from evsumo.network.traffic import load_profile  # the calibrated level, if any
+        if (s.traffic_profile and bg_file is None and s.background_rate_per_h == 0
+                and not is_file):
+            from evsumo.network.traffic import load_profile  # the calibrated traffic, if any
 
             profile = load_profile(name, net)
-        if profile is not None:
-            start_h = scenario.start.hour + scenario.start.minute / 60.0
-            background = BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h, start_h,
-                                           source=str(profile.path))
-            print(f"note: background traffic from {profile.path} (calibrated per hour, "
-                  f"{min(profile.rate_per_h):,.0f}-{max(profile.rate_per_h):,.0f} veh/h); "
-                  f"set sumo.background_rate_per_h to override")
-        else:
-            background = BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)
+        start_h = scenario.start.hour + scenario.start.minute / 60.0
+        if profile is None:
+            return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
+                       snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
+                       background=BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1),
+                       extra_args=s.extra_args, seed=seed, start_hour=start_h)
+        source = f"{profile.path} ({profile.describe()})"
+        print(f"note: traffic from {source}; sumo.traffic_profile = false or a background "
+              f"rate turns it off")
         return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
-                   snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs, background=background,
-                   extra_args=s.extra_args, seed=seed)
+                   snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
+                   background=BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h, start_h),
+                   speed_factor=HourlySpeedFactor(profile.speed_factor, start_h),
+                   extra_args=s.extra_args, seed=seed, start_hour=start_h,
+                   traffic_profile=source, target_mph=profile.target_mph)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -191,6 +206,7 @@ class SumoTravel(TravelModel):
         self._sumo = sumo
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", FLEET_TYPE)
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", BACKGROUND_TYPE)
+        self.speed_factor.apply(sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
         self.background.bind(self.roads.edge_ids, self.roads.edge_length)
         env.process(self._stepper())
 
@@ -318,7 +334,7 @@ class SumoTravel(TravelModel):
                 "snap_points": sum(r.points for r in self._snap_reports),
                 "snap_dropped": dropped,
                 "background_inserted": self.background.inserted,
-                "background_profile": self.background.source,
+                "traffic_profile": self.traffic_profile,
                 "sumo_dead": self._dead}
 
     # ------------------------------------------------------------------ internals
@@ -417,6 +433,7 @@ class SumoTravel(TravelModel):
             self._wall["sumo_step_s_wall"] += time.perf_counter() - t0
         self._sumo_t = self._sumo.simulation.getTime()
         self._counters["sumo_steps"] += 1
+        self.speed_factor.apply(self._sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
 
     def _collect(self) -> None:
         """After one step: fire arrivals, count teleports, detect vanished fleet vehicles."""
@@ -448,10 +465,14 @@ class SumoTravel(TravelModel):
         metres = sum(self._length(e) for e in edges) - o_pos - self._length(edges[-1]) + d_pos
         duration = self.env.now - leg.start_s
         self._pos[leg.car] = (d_edge, d_pos)
-        hour = self._hourly.setdefault(int(self.env.now // 3600), [0, 0.0, 0.0])
+        started = int(leg.start_s // 3600)
+        hour = self._hourly.setdefault(started, [0, 0.0, 0.0])
         hour[0] += 1
         hour[1] += metres
         hour[2] += duration
+        if leg.kind == "trip" and duration > 0:
+            self._trip_mph.setdefault(started, []).append(
+                metres / METERS_PER_MILE / (duration / 3600.0))
         self._finish(leg, LegResult(metres / METERS_PER_MILE, duration, leg.dest[0], leg.dest[1]))
 
     def _die(self, reason: str) -> None:
@@ -462,7 +483,12 @@ class SumoTravel(TravelModel):
         raise EvsumoError(reason)
 
     def _write_speed_by_hour(self, run_dir: Path) -> None:
-        """Network mean speed per hour (SUMO edgeData, all vehicles) beside the fleet's legs."""
+        """Network mean speed per hour (SUMO edgeData, all vehicles) beside the fleet's legs.
+
+        ``hour`` counts from the run's start (edgeData intervals); fleet legs count in the
+        hour they started; ``trip_median_mph`` (trip legs) is what the traffic calibration
+        matches to ``target_mph`` (the profile's TLC median for that local hour).
+        """
         network: dict[int, list[float]] = {}
         edgedata = run_dir / _EDGEDATA_FILE
         if edgedata.exists():
@@ -477,10 +503,18 @@ class SumoTravel(TravelModel):
         mps_to_mph = 3600.0 / METERS_PER_MILE
         with open(run_dir / "sumo_speed_by_hour.csv", "w", newline="") as fh:
             out = csv.writer(fh)
-            out.writerow(["hour", "network_mean_speed_mph", "fleet_legs", "fleet_leg_speed_mph"])
+            out.writerow(["hour", "local_hour", "network_mean_speed_mph", "fleet_legs",
+                          "fleet_leg_speed_mph", "trip_legs", "trip_median_mph",
+                          "speed_factor", "target_mph"])
             for hour in sorted(set(network) | set(self._hourly)):
                 speed, sampled = network.get(hour, (0.0, 0.0))
                 legs, metres, seconds = self._hourly.get(hour, (0, 0.0, 0.0))
-                out.writerow([hour,
+                trips = self._trip_mph.get(hour, [])
+                local = int(self.start_hour + hour) % 24
+                target = self.target_mph[local] if len(self.target_mph) == 24 else None
+                out.writerow([hour, local,
                               f"{speed / sampled * mps_to_mph:.2f}" if sampled else "",
-                              legs, f"{metres / seconds * mps_to_mph:.2f}" if seconds else ""])
+                              legs, f"{metres / seconds * mps_to_mph:.2f}" if seconds else "",
+                              len(trips), f"{np.median(trips):.2f}" if trips else "",
+                              f"{self.speed_factor.factor_at(hour * 3600.0):.3f}",
+                              f"{target:.2f}" if target is not None else ""])

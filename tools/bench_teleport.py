@@ -3,8 +3,11 @@
 Paper scale: 2101 EVs, 270 chargers × 4 posts, ~225,000 trips over 72 h (synthetic Poisson
 demand at 52.2 requests/min), power-of-10, charge idle all the time, interruption on.
 
-    python tools/bench_teleport.py            # 1 day and 3 days, each in a fresh process
+    python tools/bench_teleport.py            # 1, 2 and 3 days, each in a fresh process
     python tools/bench_teleport.py --days 3   # one run
+
+Growth: the wall time each extra simulated day adds (2 days − 1 day, 3 days − 2 days) and the
+trips it adds; linear = the same seconds per trip every day.
 """
 
 from __future__ import annotations
@@ -55,18 +58,22 @@ def main() -> None:
         print(json.dumps(one_run(args.days, args.plots)))
         return
     rows = []
-    for days in (1, 3):
+    for days in (1, 2, 3):
         cmd = [sys.executable, __file__, "--days", str(days)] + (["--plots"] if args.plots else [])
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(json.dumps(rows[-1]))
-    one, three = rows
+    one, three = rows[0], rows[-1]
     print(f"\n1 day: {one['wall_s']} s wall, {one['requests']:,} trips; "
           f"3 days: {three['wall_s']} s wall, {three['requests']:,} trips, "
           f"{three['events_per_s']:,} events/s, peak RSS {three['peak_rss_mb']} MB")
     print(f"growth 1 -> 3 days: wall x{three['wall_s'] / one['wall_s']:.2f} for trips "
-          f"x{three['requests'] / one['requests']:.2f} (linear = equal ratios)")
-
+          f"x{three['requests'] / one['requests']:.2f}")
+    for prev, cur in zip(rows, rows[1:], strict=False):
+        wall, trips = cur["wall_s"] - prev["wall_s"], cur["requests"] - prev["requests"]
+        print(f"day {cur['days']:.0f} adds {wall:.1f} s for {trips:,} trips "
+              f"({1e6 * wall / trips:.0f} us per trip)")
+    print(f"day 1: {1e6 * one['wall_s'] / one['requests']:.0f} us per trip (set-up included)")
 
 if __name__ == "__main__":
     main()

@@ -38,7 +38,10 @@ def _add_run(sub) -> None:
     p.add_argument("--d", type=float, help="power-of-d: d")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any scenario key (repeatable)")
-    p.add_argument("--out", help="run folder to write (default: a new one under output.dir)")
+    p.add_argument("--out", help="run folder to write (default: a new one under output.dir); "
+                   "refused if it already holds run files, unless --overwrite")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run files already in --out (other files are kept)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_cmd_run)
@@ -91,7 +94,7 @@ def _cmd_run(args) -> int:
     from evsumo.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, scenario_overrides(args))
-    result = run_scenario(scenario, out=args.out)
+    result = run_scenario(scenario, out=args.out, overwrite=args.overwrite)
     print(f"{scenario.name}: {scenario.travel.model} travel, {result.kpis['requests']:,} "
           f"requests, {result.wall_s:.1f} s wall")
     print(format_table(result.kpis))

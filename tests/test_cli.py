@@ -55,11 +55,27 @@ def test_flags_become_scenario_values_and_set_comes_last(tmp_path, capsys):
     assert json.loads((out / "kpis.json").read_text())["fleet_size"] == 40
 
 
+def test_out_holding_a_run_is_refused_unless_overwrite(tmp_path, capsys):
+    out = tmp_path / "again"
+    assert main(run_args(out, "--no-plots", "--matching", "adaptive_d")) == 0
+    assert (out / "d_trajectory.csv").is_file()
+    (out / "notes.txt").write_text("mine")
+    capsys.readouterr()
+    assert main(run_args(out, "--no-plots")) == 2
+    err = capsys.readouterr().err.strip()
+    assert "already holds run files" in err and "--overwrite" in err and len(err.splitlines()) == 1
+    assert (out / "d_trajectory.csv").is_file()               # nothing touched
+    assert main(run_args(out, "--no-plots", "--overwrite")) == 0
+    assert not (out / "d_trajectory.csv").exists()            # the earlier run's file is gone
+    assert (out / "notes.txt").read_text() == "mine"          # the user's file is kept
+    assert load_scenario(out / "scenario.toml").matching.policy == "power_of_d"
+
+
 # -- help and listings ------------------------------------------------------------------------
 
 DOCUMENTED_RUN_FLAGS = ["--travel", "--net", "--sumo-mode", "--gui", "--sumo-output", "--seed",
                         "--fleet-size", "--chargers", "--hours", "--matching", "--d", "--set",
-                        "--out", "--no-progress", "--no-plots"]
+                        "--out", "--overwrite", "--no-progress", "--no-plots"]
 
 
 def run_parser_flags() -> list[str]:

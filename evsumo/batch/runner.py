@@ -79,7 +79,7 @@ def execute(spec: RunSpec, run_dir: Path) -> RunOutcome:
     try:
         scenario = load_scenario(spec.scenario, spec.overrides)
         seed = scenario.seed
-        result = run_scenario(scenario, out=run_dir, progress=False)
+        result = run_scenario(scenario, out=run_dir, progress=False, overwrite=True)
     except Exception as exc:
         (run_dir / ERROR).write_text(traceback.format_exc())
         return RunOutcome(spec.name, "failed", time.perf_counter() - started, error=_failure(exc),

@@ -33,10 +33,30 @@ class RunResult:
     wall_s: float
 
 
-def new_run_dir(scenario: Scenario, out: str | Path | None, prefix: str = "") -> Path:
-    """``out`` if given, else ``<output.dir>/<prefix><name>-<timestamp>`` (never overwritten)."""
+#: what a run writes into its folder (SUMO's files all start with ``sumo_``).
+RUN_FILES = ("scenario.toml", "kpis.json", "events.parquet", "legs.parquet",
+             "charging_sessions.parquet", "trips.parquet", "timeseries.parquet", "timeseries.csv",
+             "chargers.csv", "d_trajectory.csv", "fleet_states.png", "pickup_times.png",
+             "chargers.png", "sumo_*")
+
+
+def new_run_dir(scenario: Scenario, out: str | Path | None, prefix: str = "",
+                overwrite: bool = False) -> Path:
+    """``out`` if given, else ``<output.dir>/<prefix><name>-<timestamp>`` (never overwritten).
+
+    A given ``out`` that already holds run files (:data:`RUN_FILES`) is an error, so an earlier
+    run or a user's file of the same name is never replaced silently; with ``overwrite`` those
+    files are removed first (others in the folder are kept), so the folder holds one run.
+    """
     if out is not None:
         path = Path(out)
+        found = [f for pattern in RUN_FILES for f in sorted(path.glob(pattern)) if f.is_file()]
+        if found and not overwrite:
+            names = ", ".join(f.name for f in found[:3]) + (", ..." if len(found) > 3 else "")
+            raise EvsumoError(f"--out {path} already holds run files ({names}); choose a new "
+                              "folder or pass --overwrite to replace that run")
+        for f in found:
+            f.unlink()
     else:
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         safe = prefix + re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario.name)
@@ -94,13 +114,16 @@ def prepare_simulation(scenario: Scenario, env: simpy.Environment, travel, trips
 
 
 def run_scenario(scenario: Scenario, out: str | Path | None = None,
-                 progress: bool | None = None) -> RunResult:
-    """Simulate ``scenario`` and write its run folder; partial results are kept on failure."""
+                 progress: bool | None = None, overwrite: bool = False) -> RunResult:
+    """Simulate ``scenario`` and write its run folder; partial results are kept on failure.
+
+    ``out`` and ``overwrite``: see :func:`new_run_dir`.
+    """
     started = time.perf_counter()
+    run_dir = new_run_dir(scenario, out, overwrite=overwrite)
     rng = setup.rng_streams(scenario.seed)
     policies = setup.build_policies(scenario, rng["matching"])
     trips, demand_notes = load_demand(scenario, rng["demand"])
-    run_dir = new_run_dir(scenario, out)
     write_scenario(scenario, run_dir / "scenario.toml")
     env = simpy.Environment()
     travel = make_travel(scenario, seed=int(rng["travel"].integers(2**31 - 1)))

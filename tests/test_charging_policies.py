@@ -96,6 +96,25 @@ def test_threshold_drives_who_is_sent_to_charge():
     assert sim.fleet.state[0] == CarState.DRIVING_TO_CHARGER
 
 
+def test_a_car_left_waiting_is_sent_once_a_station_frees_room():
+    """The policy keeps cars it could not place and looks at them again when a post frees."""
+    sim = tiny_sim([(LAT0, LON0, 0.3), (LAT0, LON0 + 0.001, 0.5)], [(LAT0 + 0.005, LON0)],
+                   overrides=["charging.alpha=1.0"], posts=1)
+    f, ch = sim.fleet, sim.chargers
+    sim.send_cars_to_chargers()          # the emptier car takes the only post; none left
+    assert f.state.tolist() == [CarState.DRIVING_TO_CHARGER, CarState.IDLE]
+    sim.env.run(until=M)
+    sim.send_cars_to_chargers()          # nothing changed: still waiting
+    assert f.state[1] == CarState.IDLE
+    sim.env.run(until=H)                 # car 0 is plugged in; the station is busy
+    sim.send_cars_to_chargers()
+    assert f.state.tolist() == [CarState.CHARGING, CarState.IDLE] and ch.busy(0)
+    sim.env.run(until=3 * H)             # car 0 is full and leaves the post
+    assert f.state[0] == CarState.IDLE and not ch.busy(0)
+    sim.send_cars_to_chargers()
+    assert f.state[1] == CarState.DRIVING_TO_CHARGER and f.charger[1] == 0
+
+
 # -- the alpha rule ---------------------------------------------------------------------------
 
 def stations(posts, occupancy, driving) -> Chargers:

@@ -24,6 +24,7 @@ from evsumo.policies.matching import Candidates
 from evsumo.travel.base import TravelModel
 
 STATE_NAMES = {int(s): s.name for s in CarState}
+TRIP_STATE_NAMES = {s: s.name for s in TripState}   # Enum.name is a slow descriptor
 # Plain ints: numpy comparisons with IntEnum members are several times slower on the hot path.
 IDLE, TO_PICKUP, WITH_PASSENGER, TO_CHARGER, WAITING, CHARGING = (int(s) for s in CarState)
 
@@ -103,7 +104,7 @@ class Simulation:
         if reason:
             self.rec.trip_reason[trip] = reason
         d = self.demand
-        self.rec.event(self.env.now, "trip", state.name, car, trip, -1, np.nan,
+        self.rec.event(self.env.now, "trip", TRIP_STATE_NAMES[state], car, trip, -1, np.nan,
                        d.pickup_lat[trip], d.pickup_lon[trip])
 
     def _charger_event(self, charger: int) -> None:

@@ -347,11 +347,10 @@ class Simulation:
 
     # -- Algorithm 3: car charging --------------------------------------------------------
     def _charge(self, car: int, charger: int, seconds: float):
-        try:
-            yield self.env.timeout(seconds)
-        except simpy.Interrupt:
-            return
+        yield self.env.timeout(seconds)
         f = self.fleet
+        if f.process[car] is not self.env.active_process:
+            return        # interrupted: Algorithm 4 closed this session at the time
         kwh = (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh
         self._end_charge(car, charger, max(kwh, 0.0), "full")
         f.soc[car] = self.charge_cfg.target_soc
@@ -394,7 +393,8 @@ class Simulation:
                                       0.0, "left_queue"))
             f.charger[car] = -1
         elif state == CHARGING:
-            f.process[car].interrupt()
+            # No simpy interrupt (it costs a third of a charge cycle's events): the charge's
+            # process sees at its wake-up that it is no longer the car's, and ends.
             kwh = min(f.charge_kw * (self.env.now - f.charge_start_s[car]) / 3600.0,
                       (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh)
             self._end_charge(car, charger, max(float(kwh), 0.0), "interrupted")

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+from fnmatch import fnmatch
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
-from evsumo.engine.run import run_scenario
+from evsumo.engine.run import RUN_FILES, run_scenario
 from evsumo.errors import EvsumoError
 from evsumo.network.build import grid_network
 from evsumo.scenario import scenario_from_dict
@@ -57,6 +58,13 @@ def run(grid, tmp_path_factory):
 def _hash(run_dir) -> str:
     events = pd.read_parquet(run_dir / "events.parquet")
     return hashlib.sha256(events.to_csv(index=False).encode()).hexdigest()
+
+
+def test_every_file_of_a_sumo_run_is_a_known_run_file(run):
+    """--overwrite removes exactly RUN_FILES: a new output file must be listed there."""
+    names = [f.name for f in run.run_dir.iterdir()]
+    assert any(n.startswith("sumo_") for n in names)
+    assert [n for n in names if not any(fnmatch(n, p) for p in RUN_FILES)] == []
 
 
 def test_sumo_run_passes_engine_invariants(run):

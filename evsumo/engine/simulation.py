@@ -393,7 +393,7 @@ class Simulation:
                                       0.0, "left_queue"))
             f.charger[car] = -1
         elif state == CHARGING:
-            # No simpy interrupt (it costs a third of a charge cycle's events): the charge's
+            # No simpy Interrupt (an extra event and a thrown exception, ~10 us): the charge's
             # process sees at its wake-up that it is no longer the car's, and ends.
             kwh = min(f.charge_kw * (self.env.now - f.charge_start_s[car]) / 3600.0,
                       (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh)

@@ -132,19 +132,18 @@ class SumoTravel(TravelModel):
             profile = load_profile(name, net)
         start_h = scenario.start.hour + scenario.start.minute / 60.0
         if profile is None:
-            return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
-                       snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
-                       background=BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1),
-                       extra_args=s.extra_args, seed=seed, start_hour=start_h)
-        source = f"{profile.path} ({profile.describe()})"
-        print(f"note: traffic from {source}; sumo.traffic_profile = false or a background "
-              f"rate turns it off")
+            traffic = {"background": BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)}
+        else:
+            source = f"{profile.path} ({profile.describe()})"
+            print(f"note: traffic from {source}; sumo.traffic_profile = false or a background "
+                  f"rate turns it off")
+            traffic = {"background": BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h,
+                                                       start_h),
+                       "speed_factor": HourlySpeedFactor(profile.speed_factor, start_h),
+                       "traffic_profile": source, "target_mph": profile.target_mph}
         return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
                    snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
-                   background=BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h, start_h),
-                   speed_factor=HourlySpeedFactor(profile.speed_factor, start_h),
-                   extra_args=s.extra_args, seed=seed, start_hour=start_h,
-                   traffic_profile=source, target_mph=profile.target_mph)
+                   extra_args=s.extra_args, seed=seed, start_hour=start_h, **traffic)
 
     # ------------------------------------------------------------------ lifecycle
 

@@ -11,11 +11,14 @@ from scipy import stats
 
 from evsumo.demand.calibrate import fit_correction
 from evsumo.demand.tlc import load_tlc
-from evsumo.demand.tlc_synth import learn_demand, peak_concurrent_trips
+from evsumo.demand.tlc_synth import learn_demand, peak_concurrent_trips, resample_days
 from evsumo.demand.zones import TaxiZones
 from evsumo.errors import EvsumoError
 
 SAMPLE_2022 = "yellow_tripdata_2022_sample10k.csv"
+SAMPLE_2025 = "yellow_tripdata_2025-02_sample5k.parquet"
+#: the paper's volume: 225,418 trips in three days
+PAPER_TRIPS_PER_DAY = 225_418 / 3
 WEDNESDAY = datetime(2024, 5, 1)
 
 
@@ -122,6 +125,43 @@ def test_learn_from_a_coordinate_trip_table(data_dir, zones):
 def test_bad_requests_are_readable_errors(model):
     with pytest.raises(EvsumoError, match="trips per day"):
         model.generate(0, 1, WEDNESDAY, np.random.default_rng(0))
+
+
+def peak_per_daily_trip(trips: pd.DataFrame, days: int) -> float:
+    return peak_concurrent_trips(trips) / (len(trips) / days)
+
+
+def test_synthetic_days_have_the_samples_peak_to_volume_ratio(data_dir, zones):
+    # The fleet of the paper scenarios is the peak of concurrent trips. Three Wednesday-Friday
+    # days at the paper's volume, learned from the 2025 sample (the paper scenarios' sample),
+    # must peak like the sample's own trips redrawn onto the same days. Before the slow-donor
+    # filter and the hourly OD tables the synthetic peak was 10-13 % too high (docs/demand.md).
+    sample, report = load_tlc(data_dir / "tlc" / "samples" / SAMPLE_2025, start=None,
+                              zones=zones, rng=np.random.default_rng(0))
+    model = learn_demand(sample, zones, start=report.start)
+    seeds = range(3)
+    synthetic = np.mean([peak_per_daily_trip(model.generate(
+        PAPER_TRIPS_PER_DAY, 3, WEDNESDAY, np.random.default_rng(s)), 3) for s in seeds])
+    real = np.mean([peak_per_daily_trip(resample_days(
+        sample, report.start, PAPER_TRIPS_PER_DAY, 3, WEDNESDAY, np.random.default_rng(s)), 3)
+        for s in seeds])
+    assert synthetic == pytest.approx(real, rel=0.05)
+
+
+def test_resample_days_keeps_day_types_hours_and_durations():
+    start = datetime(2024, 5, 3)  # a Friday: the sample's weekday trips, then its weekend ones
+    sample = pd.DataFrame({"request_time_s": [8.5 * 3600, 5 * 86400 + 20.5 * 3600],
+                           "trip_duration_s": [600.0, 1200.0]})  # Mon 08:30, Sat 20:30
+    days = resample_days(sample, datetime(2024, 4, 29), 1000, 3, start, np.random.default_rng(0))
+    day = (days["request_time_s"] // 86400).astype(int)
+    hour = (days["request_time_s"] // 3600 % 24).astype(int)
+    assert set(zip(day, hour, days["trip_duration_s"], strict=True)) == {
+        (0, 8, 600.0), (1, 20, 1200.0), (2, 20, 1200.0)}
+    assert days["request_time_s"].is_monotonic_increasing
+    assert abs(len(days) - 3000) < 5 * np.sqrt(3000)
+    with pytest.raises(EvsumoError, match="trip_duration_s"):
+        resample_days(sample.drop(columns="trip_duration_s"), start, 10, 1, start,
+                      np.random.default_rng(0))
 
 
 def test_peak_concurrent_trips_by_hand():

@@ -41,6 +41,13 @@ from evsumo.geo import haversine_mi
 PSEUDO_COUNT = 0.5
 #: trips of an hour at which its median speed counts half against the overall median
 SPEED_SHRINK_TRIPS = 50
+#: sample trips slower than this are no donors: their recorded distance is broken (TLC samples
+#: hold trips of 0.01 mi over 10-37 min), and their speed would stretch a generated trip of a
+#: few miles to days
+MIN_DONOR_SPEED_MPH = 1.0
+#: hours of the day that share one zone-to-zone table (the mix of trip lengths changes
+#: through the day: the evening peak's trips are short ones)
+OD_PERIOD_H = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,7 +55,7 @@ class DemandModel:
     """Demand learned from a TLC sample; see the module docstring."""
 
     zones: TaxiZones
-    od_weights: np.ndarray  # (Z * Z,) probabilities, origin-major over zones.ids
+    od_weights: np.ndarray  # (24 / OD_PERIOD_H, Z * Z): per period, origin-major over zones.ids
     hourly_share: np.ndarray  # (2, 24): weekday, weekend; rows sum to 1
     weekend_ratio: float  # weekend daily volume / weekday daily volume
     band_edges: np.ndarray  # (B + 1,) Haversine-distance bands (miles)
@@ -75,8 +82,9 @@ class DemandModel:
         request = np.sort(offset[(offset >= 0) & (offset < days * 86400.0)])
         n = len(request)
         z = len(self.zones.ids)
-        cum = np.cumsum(self.od_weights)
-        pair = np.searchsorted(cum, rng.random(n) * cum[-1], side="right").clip(0, z * z - 1)
+        clock_hour = ((start.hour * 3600 + start.minute * 60 + start.second + request)
+                      // 3600 % 24).astype(np.int64)
+        pair = self._draw_pairs(clock_hour // OD_PERIOD_H, rng)
         pickup_zone, dropoff_zone = self.zones.ids[pair // z], self.zones.ids[pair % z]
         pickup_lat, pickup_lon = self.zones.sample_points(pickup_zone, rng)
         dropoff_lat, dropoff_lon = self.zones.sample_points(dropoff_zone, rng)
@@ -86,8 +94,6 @@ class DemandModel:
         first, size = self.band_first[band], np.diff(self.band_first)[band]
         donor = first + (rng.random(n) * size).astype(np.int64)
         distance = np.maximum(self.slope * straight + self.donor_detour_mi[donor], 0.01)
-        clock_hour = ((start.hour * 3600 + start.minute * 60 + start.second + request)
-                      // 3600 % 24).astype(np.int64)
         speed = self.donor_speed_mph[donor] * self.hour_speed_factor[clock_hour]
         trips = pd.DataFrame({
             "request_time_s": request,
@@ -98,6 +104,16 @@ class DemandModel:
             "pickup_zone": pickup_zone, "dropoff_zone": dropoff_zone,
         })
         return validate_trips(trips, source="synthetic TLC demand")
+
+    def _draw_pairs(self, period: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """An OD pair index (origin-major) for each trip, from its period's table."""
+        last = self.od_weights.shape[1] - 1
+        u = rng.random(len(period))
+        pair = np.empty(len(period), np.int64)
+        for p, cum in enumerate(np.cumsum(self.od_weights, axis=1)):
+            at = period == p
+            pair[at] = np.searchsorted(cum, u[at] * cum[-1], side="right").clip(0, last)
+        return pair
 
     def _hourly_rates(self, trips_per_day: float, days: int,
                       start: datetime) -> tuple[np.ndarray, np.ndarray]:
@@ -169,7 +185,7 @@ def learn_demand(
     speed = distance / (trips["trip_duration_s"].to_numpy(float) / 3600.0)
     hour_factor = _hour_speed_factor(speed, clock_hour)
     slope = float(straight @ distance / (straight @ straight))
-    donors = np.flatnonzero(straight > 0)
+    donors = np.flatnonzero((straight > 0) & (speed >= MIN_DONOR_SPEED_MPH))
     edges = np.unique(np.quantile(straight[donors], np.linspace(0, 1, bands + 1)))
     edges[0], edges[-1] = 0.0, np.inf
     band = np.searchsorted(edges, straight[donors], side="right") - 1
@@ -177,7 +193,7 @@ def learn_demand(
     donors, band = donors[order], band[order]
     return DemandModel(
         zones=zones,
-        od_weights=_od_weights(pu, do, zones, smoothing),
+        od_weights=_od_weights(pu, do, clock_hour // OD_PERIOD_H, zones, smoothing),
         hourly_share=_hourly_share(clock_hour, weekend),
         weekend_ratio=_weekend_ratio(day, weekend),
         band_edges=edges,
@@ -203,6 +219,38 @@ def peak_concurrent_trips(trips: pd.DataFrame) -> int:
     return int(np.cumsum(step[order]).max(initial=0))
 
 
+def resample_days(sample: pd.DataFrame, sample_start: datetime, trips_per_day: float, days: int,
+                  start: datetime, rng: np.random.Generator) -> pd.DataFrame:
+    """Real trips of ``sample`` (``request_time_s`` from ``sample_start``) redrawn onto ``days``
+    days from ``start``: ``trips_per_day`` a day (Poisson), each a random sample trip of the same
+    day type (weekday / weekend) that keeps its clock hour (a uniform time within it) and its
+    recorded ``trip_duration_s``. Its peak of concurrent trips per daily trip is what the
+    sample says a real day of that volume has (a :class:`DemandModel` should give the same)."""
+    if trips_per_day <= 0 or days <= 0:
+        raise EvsumoError(f"need trips per day > 0 and days > 0 (got {trips_per_day}, {days})")
+    if "trip_duration_s" not in sample.columns:
+        raise EvsumoError("resampling real trips needs trip_duration_s in the sample")
+    when = np.datetime64(sample_start, "s") + sample["request_time_s"].to_numpy().astype(
+        "timedelta64[s]")
+    hour = ((when - when.astype("datetime64[D]")) // np.timedelta64(1, "h")).astype(np.int64)
+    weekend = (when.astype("datetime64[D]").astype(np.int64) + 3) % 7 >= 5
+    duration = sample["trip_duration_s"].to_numpy(float)
+    first = datetime(start.year, start.month, start.day)
+    offset = (first - start).total_seconds()
+    request, seconds = [], []
+    for day in range(days):
+        kind = (first + timedelta(days=day)).weekday() >= 5
+        pool = np.flatnonzero(weekend == kind)
+        pool = pool if len(pool) else np.arange(len(sample))
+        pick = pool[rng.integers(0, len(pool), rng.poisson(trips_per_day))]
+        request.append(offset + day * 86400.0 + (hour[pick] + rng.random(len(pick))) * 3600.0)
+        seconds.append(duration[pick])
+    trips = pd.DataFrame({"request_time_s": np.concatenate(request),
+                          "trip_duration_s": np.concatenate(seconds)})
+    trips = trips[trips["request_time_s"].between(0, days * 86400.0, inclusive="left")]
+    return trips.sort_values("request_time_s", ignore_index=True)
+
+
 def _zone_column(trips: pd.DataFrame, end: str, zones: TaxiZones) -> np.ndarray:
     column = f"{end}_zone"
     if column in trips.columns:
@@ -210,16 +258,22 @@ def _zone_column(trips: pd.DataFrame, end: str, zones: TaxiZones) -> np.ndarray:
     return zones.label(trips[f"{end}_lat"], trips[f"{end}_lon"])
 
 
-def _od_weights(pu, do, zones: TaxiZones, smoothing: float) -> np.ndarray:
-    """Origin-major OD probabilities: counts plus an independence prior of mass ``smoothing``."""
+def _od_weights(pu, do, period, zones: TaxiZones, smoothing: float) -> np.ndarray:
+    """Origin-major OD probabilities of each period of the day: the period's counts plus an
+    independence prior (of the whole sample) of mass ``smoothing``; a period without trips
+    takes the whole sample's counts."""
     z = len(zones.ids)
-    counts = np.bincount(np.searchsorted(zones.ids, pu) * z + np.searchsorted(zones.ids, do),
-                         minlength=z * z).astype(float)
+    pair = np.searchsorted(zones.ids, pu) * z + np.searchsorted(zones.ids, do)
     origin = np.bincount(np.searchsorted(zones.ids, pu), minlength=z) + PSEUDO_COUNT
     destination = np.bincount(np.searchsorted(zones.ids, do), minlength=z) + PSEUDO_COUNT
     prior = np.outer(origin / origin.sum(), destination / destination.sum()).ravel()
-    weights = (1 - smoothing) * counts / counts.sum() + smoothing * prior
-    return weights / weights.sum()
+    overall = np.bincount(pair, minlength=z * z).astype(float)
+    weights = np.empty((24 // OD_PERIOD_H, z * z))
+    for p in range(len(weights)):
+        counts = np.bincount(pair[period == p], minlength=z * z).astype(float)
+        counts = counts if counts.sum() else overall
+        weights[p] = (1 - smoothing) * counts / counts.sum() + smoothing * prior
+    return weights / weights.sum(axis=1, keepdims=True)
 
 
 def _hourly_share(clock_hour: np.ndarray, weekend: np.ndarray) -> np.ndarray:

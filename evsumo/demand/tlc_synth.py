@@ -107,13 +107,12 @@ class DemandModel:
 
     def _draw_pairs(self, period: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """An OD pair index (origin-major) for each trip, from its period's table."""
-        last = self.od_weights.shape[1] - 1
-        u = rng.random(len(period))
-        pair = np.empty(len(period), np.int64)
-        for p, cum in enumerate(np.cumsum(self.od_weights, axis=1)):
-            at = period == p
-            pair[at] = np.searchsorted(cum, u[at] * cum[-1], side="right").clip(0, last)
-        return pair
+        periods, pairs = self.od_weights.shape
+        cum = np.cumsum(self.od_weights, axis=1)
+        # one sorted table: period p's cumulative shares run from p to p + 1
+        table = (cum / cum[:, -1:] + np.arange(periods)[:, None]).ravel()
+        index = np.searchsorted(table, period + rng.random(len(period)), side="right")
+        return (index - period * pairs).clip(0, pairs - 1)
 
     def _hourly_rates(self, trips_per_day: float, days: int,
                       start: datetime) -> tuple[np.ndarray, np.ndarray]:

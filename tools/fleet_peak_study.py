@@ -71,6 +71,13 @@ def generator(min_donor_speed: float, od_period_h: int):
         tlc_synth.MIN_DONOR_SPEED_MPH, tlc_synth.OD_PERIOD_H = saved
 
 
+def weekdays(sample: pd.DataFrame, start: datetime) -> np.ndarray:
+    """Day of the week of each trip's pickup (Monday 0)."""
+    day = np.datetime64(start, "D") + (sample["request_time_s"].to_numpy() // 86400).astype(
+        "timedelta64[D]")
+    return (day.astype(np.int64) + 3) % 7
+
+
 def fmt(values: np.ndarray) -> str:
     values = np.atleast_1d(values)
     spread = f" ± {values.std():.5f}" if len(values) > 1 else ""
@@ -169,6 +176,9 @@ def main() -> int:
     for key, base in (("2025-02 (5k)", base25), ("2022 (10k)", base22)):
         sample, start = loaded[key]
         name = key[:4]
+        dow = weekdays(sample, start)
+        line(f"{name}: Wednesday-Friday trips only (the paper's days)",
+             real_ratio(sample[(dow >= 2) & (dow <= 4)], start, seeds), base)
         air = np.isin(sample["pickup_zone"], AIRPORTS) | np.isin(sample["dropoff_zone"], AIRPORTS)
         line(f"{name}: without airport trips", real_ratio(sample[~air], start, seeds), base)
         manhattan, _ = load(key, manhattan_only=True)
@@ -178,6 +188,14 @@ def main() -> int:
         line(f"{name}: durations x {speed / PAPER_SPEED_MPH:.3f} (mean speed "
              f"{PAPER_SPEED_MPH} mph)", real_ratio(slower, start, seeds), base)
         model = learn_demand(sample, zones, start=start)
+        scaled = []
+        for seed in seeds:
+            trips = model.generate(VOLUME, PAPER_DAYS, START, np.random.default_rng(seed))
+            mph = trips["trip_distance_mi"].mean() / (trips["trip_duration_s"].mean() / 3600)
+            scaled.append(ratio(trips.assign(
+                trip_duration_s=trips["trip_duration_s"] * mph / PAPER_SPEED_MPH)))
+        line(f"{name}: generator, durations x {mph / PAPER_SPEED_MPH:.3f} ({PAPER_SPEED_MPH} mph)",
+             np.array(scaled), base)
         line(f"{name}: generator, smoothing 0 (no independence prior)",
              synthetic_ratio(learn_demand(sample, zones, start=start, smoothing=0.0), seeds), base)
         line(f"{name}: generator, one day (not the max of three)",
@@ -189,11 +207,22 @@ def main() -> int:
         extra = int((longer["trip_duration_s"] > 3 * 3600).sum())
         line(f"2022: meters left running kept (<= {hours:g} h: {extra} trips > 3 h)",
              real_ratio(longer, report.start, seeds), base22)
+    day = np.datetime64(start22, "D") + (s22["request_time_s"].to_numpy() // 86400).astype(
+        "timedelta64[D]")
+    month = day.astype("datetime64[M]").astype(np.int64) % 12 + 1
+    spring = (month >= 4) & (month <= 6)
+    line(f"2022: April-June trips only ({spring.sum():,}; small: see 4.)",
+         real_ratio(s22[spring], start22, seeds), base22)
     longer, report = load("2022 (10k)", max_duration_h=24.0)
     speed = longer["trip_distance_mi"].mean() / (longer["trip_duration_s"].mean() / 3600)
     line(f"2022: <= 24 h kept and mean speed {speed:.2f} -> {PAPER_SPEED_MPH} mph",
          real_ratio(longer.assign(trip_duration_s=longer["trip_duration_s"] * speed
                                   / PAPER_SPEED_MPH), report.start, seeds), base22)
+    dow = weekdays(longer, report.start)
+    line("2022: the same, Wednesday-Friday trips only",
+         real_ratio(longer[(dow >= 2) & (dow <= 4)].assign(
+             trip_duration_s=longer["trip_duration_s"] * speed / PAPER_SPEED_MPH),
+             report.start, seeds), base22)
 
     print("\n4. sample size: the 2022 sample cut to n trips (10 random cuts each; mean ± sd)")
     for n in (5000, 2500, 1000):

@@ -2,10 +2,11 @@
 
 A :class:`DemandModel` holds what a sample of real trips tells about a day of demand:
 
-* zone-to-zone weights: the sample's OD counts plus additive (Dirichlet) pseudo-counts spread
-  in proportion to the product of smoothed origin and destination shares, so that every pair of
-  zones stays possible while the observed pattern dominates (``smoothing`` is the prior's share
-  of the total mass);
+* zone-to-zone weights of each clock hour: the hour's OD counts plus additive (Dirichlet)
+  pseudo-counts spread in proportion to the product of the sample's smoothed origin and
+  destination shares, so that every pair of zones stays possible while the observed pattern
+  dominates (``smoothing`` is the prior's share of the mass); per hour because the mix of trip
+  lengths changes through the day, which sets the peak of concurrent trips;
 * arrival shares by hour of day for weekdays and for weekends, and the weekend/weekday ratio of
   daily volume (per calendar day of each type in the sample's span);
 * trip lengths: the slope ``k`` of recorded on straight-line (Haversine) distance, and for
@@ -13,11 +14,14 @@ A :class:`DemandModel` holds what a sample of real trips tells about a day of de
   band, its recorded distance is ``k * straight + (donor's recorded - k * donor's straight)``
   (the donor's detour) and its duration follows from the donor's speed (with the hour-of-day
   speed factor taken out and the generated trip's hour put back), so that distance and duration
-  stay consistent with each other and with the points.
+  stay consistent with each other and with the points. Trips slower than
+  ``MIN_DONOR_SPEED_MPH`` are no donors (a broken distance record).
 
 :meth:`DemandModel.generate` draws a non-homogeneous Poisson process with a piecewise-constant
-hourly rate scaled to a target mean daily volume, picks each trip's zones from the OD weights,
-a uniform point inside each zone, and a recorded distance and duration from a donor.
+hourly rate scaled to a target mean daily volume, picks each trip's zones from its hour's OD
+weights, a uniform point inside each zone, and a recorded distance and duration from a donor.
+:func:`resample_days` redraws the sample's own trips onto days, the reference a generated day's
+peak of concurrent trips is checked against.
 """
 
 from __future__ import annotations

@@ -135,7 +135,7 @@ def test_synthetic_days_have_the_samples_peak_to_volume_ratio(data_dir, zones):
     # The fleet of the paper scenarios is the peak of concurrent trips. Three Wednesday-Friday
     # days at the paper's volume, learned from the 2025 sample (the paper scenarios' sample),
     # must peak like the sample's own trips redrawn onto the same days. Before the slow-donor
-    # filter and the hourly OD tables the synthetic peak was 10-13 % too high (docs/demand.md).
+    # rule and the hourly OD tables the synthetic peak was 15% too high (docs/demand.md).
     sample, report = load_tlc(data_dir / "tlc" / "samples" / SAMPLE_2025, start=None,
                               zones=zones, rng=np.random.default_rng(0))
     model = learn_demand(sample, zones, start=report.start)

@@ -45,9 +45,9 @@ from evsumo.geo import haversine_mi
 PSEUDO_COUNT = 0.5
 #: trips of an hour at which its median speed counts half against the overall median
 SPEED_SHRINK_TRIPS = 50
-#: sample trips slower than this are no donors: their recorded distance is broken (TLC samples
-#: hold trips of 0.01 mi over 10-37 min), and their speed would stretch a generated trip of a
-#: few miles to days
+#: sample trips slower than this are no donors: their recorded distance is broken (the 2025
+#: sample holds 29 trips of 0.01-0.37 mi over 3-51 min), and their speed would stretch a
+#: generated trip of a few miles to days
 MIN_DONOR_SPEED_MPH = 1.0
 #: hours of the day that share one zone-to-zone table (the mix of trip lengths changes
 #: through the day: the evening peak's trips are short ones)

@@ -60,6 +60,16 @@ def synthetic_ratio(model, seeds, volume=VOLUME, days=PAPER_DAYS) -> np.ndarray:
                      for s in seeds])
 
 
+def bootstrap(sample, start, resamples) -> np.ndarray:
+    """The real ratio of resamples (with replacement) of the sample: its sampling noise."""
+    out = []
+    for b in range(resamples):
+        rng = np.random.default_rng(1000 + b)
+        redrawn = sample.iloc[rng.integers(0, len(sample), len(sample))]
+        out.append(ratio(resample_days(redrawn, start, VOLUME, PAPER_DAYS, START, rng)))
+    return np.array(out)
+
+
 @contextmanager
 def generator(min_donor_speed: float, od_period_h: int):
     """The generator with its donor-speed floor and OD period set (the study's switches)."""
@@ -145,13 +155,9 @@ def main() -> int:
     for name in list(SAMPLES)[:2]:
         sample, start = loaded[name]
         real = real_ratio(sample, start, seeds)
-        boot = []
-        for b in range(args.boot):
-            rng = np.random.default_rng(1000 + b)
-            redrawn = sample.iloc[rng.integers(0, len(sample), len(sample))]
-            boot.append(ratio(resample_days(redrawn, start, VOLUME, PAPER_DAYS, START, rng)))
+        boot = bootstrap(sample, start, args.boot)
         conc = describe(name, sample, start, zones)["mean conc/V"]
-        print(f"  {name}: real trips redrawn {fmt(real)}; bootstrap {fmt(np.array(boot))}; "
+        print(f"  {name}: real trips redrawn {fmt(real)}; bootstrap {fmt(boot)}; "
               f"peak / mean concurrency {real.mean() / conc:.2f}")
         for label, speed, period in (("generator before", 0.0, 24),
                                      ("  slow donors dropped only", 1.0, 24),
@@ -177,8 +183,11 @@ def main() -> int:
         sample, start = loaded[key]
         name = key[:4]
         dow = weekdays(sample, start)
+        wed_fri = sample[(dow >= 2) & (dow <= 4)]
         line(f"{name}: Wednesday-Friday trips only (the paper's days)",
-             real_ratio(sample[(dow >= 2) & (dow <= 4)], start, seeds), base)
+             real_ratio(wed_fri, start, seeds), base)
+        spread = bootstrap(wed_fri, start, args.boot)
+        print(f"  {'':<58} bootstrap over its {len(wed_fri):,} trips: ± {spread.std():.5f}")
         air = np.isin(sample["pickup_zone"], AIRPORTS) | np.isin(sample["dropoff_zone"], AIRPORTS)
         line(f"{name}: without airport trips", real_ratio(sample[~air], start, seeds), base)
         manhattan, _ = load(key, manhattan_only=True)

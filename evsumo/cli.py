@@ -3,25 +3,32 @@
 from __future__ import annotations
 
 import argparse
+import os
+import select
+import signal
 import sys
 
 from evsumo.errors import EvsumoError
+from evsumo.interrupt import Terminated, exit_code, sigterm_raises
+from evsumo.output.manifest import MANIFEST, help_text
 
 RUN_EPILOG = """\
 Every scenario key can be overridden with --set KEY=VALUE (TOML value), e.g.
   --set fleet.size=500 --set matching.policy=closest_available --set charging.alpha=0.5
 `evsumo scenario fields` lists every key with its default and meaning.
 
-Results go to a run folder (--out, or <output.dir>/<name>-<time>): scenario.toml, events.parquet,
-legs.parquet, trips.parquet, charging_sessions.parquet, timeseries.parquet/.csv, kpis.json,
-PNG plots.
+{files}
+
+An interrupted run (Ctrl-C: exit 130, SIGTERM: exit 143) or a failed one keeps what it computed,
+with "partial": true and sim_time_s in kpis.json. Output cut short by a closed pipe (| head)
+ends quietly with exit 141.
 """
 
 
 def _add_run(sub) -> None:
     p = sub.add_parser("run", help="simulate one scenario and write a run folder",
                        description="Simulate one scenario: progress over simulated time, then the "
-                       "KPI table.", epilog=RUN_EPILOG,
+                       "KPI table.", epilog=RUN_EPILOG.format(files=help_text()),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in defaults)")
     p.add_argument("--travel", choices=["teleport", "sumo"],
@@ -41,7 +48,8 @@ def _add_run(sub) -> None:
     p.add_argument("--out", help="run folder to write (default: a new one under output.dir); "
                    "refused if it already holds run files, unless --overwrite")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace the run files already in --out (other files are kept)")
+                   help="replace the run already in --out once this one has run (only the files "
+                   f"its {MANIFEST} lists are removed; other files are kept)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_cmd_run)
@@ -143,23 +151,46 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _stdout_closed() -> bool:
+    """Whether stdout is a pipe whose reader has gone (``evsumo ... | head``)."""
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll (Windows), no real stdout
+        return False
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: run a sub-command; bad input is one line on stderr and exit code 2."""
+    """Entry point: run a sub-command; bad input is one line on stderr and exit code 2.
+
+    Ctrl-C and SIGTERM end with 130 and 143 (a run keeps its partial results, and the line
+    says where); a closed stdout ends quietly with 141 (128 + SIGPIPE), as a shell reports
+    a program that SIGPIPE ended.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        with sigterm_raises():
+            code = int(args.func(args) or 0)
+            sys.stdout.flush()
+            return code
     except EvsumoError as exc:
         print(f"evsumo: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("evsumo: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        print(f"evsumo: interrupted ({'SIGTERM' if isinstance(exc, Terminated) else 'Ctrl-C'})"
+              + (f"; {exc}" if str(exc) else ""), file=sys.stderr)
+        return exit_code(exc)
+    except BrokenPipeError:
+        if not _stdout_closed():
+            raise
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit
+        return 128 + signal.SIGPIPE
 
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))
-

@@ -60,6 +60,7 @@ def cmd_batch(args) -> int:
     from evsumo.batch.runner import finished, run_batch
     from evsumo.batch.summary import write_summary
     from evsumo.errors import EvsumoError
+    from evsumo.output.run_folder import check_output_dir
 
     if args.ray_address and args.executor != "ray":
         raise EvsumoError("--ray-address needs --executor ray")
@@ -72,6 +73,7 @@ def cmd_batch(args) -> int:
             print(f"{spec.name}  {state}  {' '.join(spec.overrides)}")
         print(f"{len(runs)} runs, batch folder {out}")
         return 0
+    check_output_dir(out)
     jobs = args.jobs if args.jobs is not None else (
         None if args.executor == "ray" else os.cpu_count() or 1)
     print(f"batch: {len(runs)} run{'' if len(runs) == 1 else 's'} into {out} ({args.executor}, "

@@ -54,6 +54,13 @@ def _grid(folder: Path, body: str, name: str = "grid.toml") -> Path:
     return path
 
 
+def _main(argv: list[str]) -> int:
+    """The whole command line, errors included (exit 2 and one line)."""
+    from evsumo.cli import main
+
+    return main(argv)
+
+
 def _cli(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="evsumo")
     register(parser.add_subparsers())
@@ -248,3 +255,29 @@ def test_smoke_batch_in_both_modes(tmp_path):
     models = {o.kpis["travel_model"] for o in outcomes}
     assert models == {"teleport", "sumo"}
     assert all(o.kpis["service_level"] > 90 for o in outcomes)
+
+
+@pytest.mark.parametrize("name", ["..", ".", "", "a/b", "/abs/path", "../up", ".hidden"])
+def test_a_batch_run_name_never_leaves_the_batch_folder(tiny, tmp_path, capsys, name):
+    """``name = ".."`` used to write the run into the batch folder's parent, over a run there."""
+    out = tmp_path / "batch"
+    out.mkdir()
+    neighbour = tmp_path / "kpis.json"           # what a run in the parent folder would hold
+    neighbour.write_text('{"mine": true}')
+    grid = _grid(tiny.parent, f'[batch]\nbase = "tiny.toml"\nname = {json.dumps(name)}\n')
+    code = _main(["batch", str(grid), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    assert "[batch] name" in err or "run name" in err
+    assert neighbour.read_text() == '{"mine": true}' and sorted(tmp_path.iterdir()) == sorted(
+        [tiny.parent, out, neighbour])
+    assert list(out.iterdir()) == []
+
+
+def test_a_scenario_file_named_dot_dot_is_refused(tmp_path):
+    scenario = tmp_path / "...toml"                  # its stem is ".."
+    scenario.write_text(TINY)
+    with pytest.raises(EvsumoError, match="not a plain folder name"):
+        plan_batch([scenario])
+    with pytest.raises(EvsumoError, match="not a plain folder name"):
+        run_batch([RunSpec("..", scenario, ())], tmp_path / "out")

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import json
-from fnmatch import fnmatch
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from evsumo.cli import build_parser, main, scenario_overrides
-from evsumo.engine import run as engine_run
+from evsumo.output import manifest
+from evsumo.output.manifest import MANIFEST
 from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
 from evsumo.scenario import load_scenario
 from evsumo.scenario.load import fields_table
@@ -34,9 +34,10 @@ def test_quick_run_writes_the_run_folder(tmp_path, capsys):
     for name in RUN_FILES + PLOTS:
         assert (out / name).is_file(), name
         assert (out / name).stat().st_size > 0, name
-    # --overwrite removes exactly the engine's list: every file written must be on it
-    assert [f.name for f in out.iterdir()
-            if not any(fnmatch(f.name, p) for p in engine_run.RUN_FILES)] == []
+    # the manifest lists every file written, and each is a known run file (the help names them)
+    written = sorted(f.name for f in out.iterdir() if f.name != MANIFEST)
+    assert json.loads((out / MANIFEST).read_text())["files"] == written
+    assert set(written) <= set(manifest.RUN_FILES)
     kpis = json.loads((out / "kpis.json").read_text())
     assert load_scenario(out / "scenario.toml").duration_h == 1.0
     trips = pd.read_parquet(out / "trips.parquet")

@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import hashlib
 import json
-from fnmatch import fnmatch
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
-from evsumo.engine.run import RUN_FILES, run_scenario
+from evsumo.engine.run import run_scenario
 from evsumo.errors import EvsumoError
 from evsumo.network.build import grid_network
+from evsumo.output.manifest import MANIFEST, RUN_FILES
 from evsumo.scenario import scenario_from_dict
-from evsumo.travel.sumo import SumoTravel
+from evsumo.travel.sumo import OUTPUTS, SumoTravel
 
 pytestmark = pytest.mark.sumo
 
@@ -60,11 +60,14 @@ def _hash(run_dir) -> str:
     return hashlib.sha256(events.to_csv(index=False).encode()).hexdigest()
 
 
-def test_every_file_of_a_sumo_run_is_a_known_run_file(run):
-    """--overwrite removes exactly RUN_FILES: a new output file must be listed there."""
-    names = [f.name for f in run.run_dir.iterdir()]
+def test_every_file_of_a_sumo_run_is_in_its_manifest_and_a_known_run_file(run):
+    """The manifest (what --overwrite removes) lists every file, SUMO's included; each is on
+    RUN_FILES (the list of the help text and of folders from before manifests)."""
+    names = sorted(f.name for f in run.run_dir.iterdir() if f.name != MANIFEST)
     assert any(n.startswith("sumo_") for n in names)
-    assert [n for n in names if not any(fnmatch(n, p) for p in RUN_FILES)] == []
+    assert json.loads((run.run_dir / MANIFEST).read_text())["files"] == names
+    assert set(names) <= set(RUN_FILES)
+    assert {filename for _, filename in OUTPUTS.values()} <= set(RUN_FILES)
 
 
 def test_sumo_run_passes_engine_invariants(run):

@@ -78,6 +78,19 @@ def _safe_name(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.=,+-]+", "_", text)
 
 
+def check_run_name(name: str, where: Path) -> str:
+    """``name`` if it is one plain folder name inside the batch folder, else an error.
+
+    Refused: empty, ``.``, ``..``, a name starting with ``.`` (hidden, like evsumo's staging
+    folders), and anything with a path separator.
+    """
+    if not name or name.startswith(".") or "/" in name or "\\" in name:
+        raise EvsumoError(f"{where}: run name {name!r} is not a plain folder name (no path "
+                          "separator, not empty, not starting with '.'); runs must stay inside "
+                          "the batch folder")
+    return name
+
+
 def _known_keys() -> set[str]:
     return {key for key, _, _ in fields_table()}
 
@@ -124,7 +137,10 @@ def expand_grid(path: Path, batch: dict) -> list[RunSpec]:
             raise EvsumoError(f"{path}: {key!r} is both in [batch.grid] and [batch.set]")
     if "seed" in grid or "seed" in fixed:
         raise EvsumoError(f"{path}: give seeds as [batch] seeds = [...], not as a grid key")
-    prefix = str(batch.get("name") or base.stem)
+    prefix = batch.get("name", base.stem)
+    if not isinstance(prefix, str):
+        raise EvsumoError(f"{path}: [batch] name must be a string")
+    check_run_name(prefix, path)
     fixed_overrides = tuple(f"{k}={toml_value(v)}" for k, v in fixed.items())
     runs = []
     for point in itertools.product(*grid.values()):
@@ -183,6 +199,7 @@ def plan_batch(paths: list[str | Path], overrides: tuple[str, ...] = ()) -> list
             if clash:
                 raise EvsumoError(f"--set {clash[0]}: {f} varies that key in [batch.grid]; "
                                   "--set would give every run the same value")
+            check_run_name(run.name, f)
             if run.name in seen:
                 raise EvsumoError(f"two runs named {run.name!r} (from {seen[run.name]} and {f}); "
                                   "rename a file or give the grid a [batch] name")

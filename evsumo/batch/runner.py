@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -22,8 +23,11 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
 
-from evsumo.batch.plan import RunSpec
+from evsumo.batch.plan import RunSpec, check_run_name
 from evsumo.errors import EvsumoError
+from evsumo.interrupt import exit_code, sigterm_raises
+from evsumo.output.atomic import write_text
+from evsumo.output.run_folder import make_dir
 
 DONE = "done"
 ERROR = "error.txt"
@@ -72,7 +76,7 @@ def execute(spec: RunSpec, run_dir: Path) -> RunOutcome:
     from evsumo.scenario import load_scenario
 
     started = time.perf_counter()
-    run_dir.mkdir(parents=True, exist_ok=True)
+    make_dir(run_dir)
     for stale in (DONE, ERROR):
         (run_dir / stale).unlink(missing_ok=True)
     seed = None
@@ -85,8 +89,8 @@ def execute(spec: RunSpec, run_dir: Path) -> RunOutcome:
         return RunOutcome(spec.name, "failed", time.perf_counter() - started, error=_failure(exc),
                           seed=seed)
     wall = time.perf_counter() - started
-    (run_dir / DONE).write_text(json.dumps({"spec": spec.fingerprint(), "seed": seed,
-                                            "wall_s": wall}, indent=2) + "\n")
+    write_text(run_dir / DONE, json.dumps({"spec": spec.fingerprint(), "seed": seed,
+                                           "wall_s": wall}, indent=2) + "\n")
     return RunOutcome(spec.name, "ok", wall, result.kpis, seed=seed)
 
 
@@ -98,7 +102,12 @@ def died(spec: RunSpec, run_dir: Path, wall_s: float, why: str) -> RunOutcome:
 
 
 def _child(spec: RunSpec, run_dir: Path, conn) -> None:
-    conn.send(execute(spec, run_dir))
+    """A worker: one run; on SIGTERM or Ctrl-C it keeps its partial results and exits quietly."""
+    try:
+        with sigterm_raises():
+            conn.send(execute(spec, run_dir))
+    except KeyboardInterrupt as exc:
+        sys.exit(exit_code(exc))
     conn.close()
 
 
@@ -160,7 +169,7 @@ def run_batch(runs: list[RunSpec], out_dir: Path, jobs: int | None = 1, executor
         raise EvsumoError(f"unknown executor {executor!r} (one of {', '.join(EXECUTORS)})")
     if jobs is not None and jobs < 1:
         raise EvsumoError(f"--jobs must be >= 1 (got {jobs})")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_dir(out_dir)
     outcomes: dict[str, RunOutcome] = {}
     width = len(str(len(runs)))
 
@@ -174,11 +183,12 @@ def run_batch(runs: list[RunSpec], out_dir: Path, jobs: int | None = 1, executor
 
     todo: list[Task] = []
     for spec in runs:
-        earlier = finished(spec, out_dir / spec.name)
+        run_dir = out_dir / check_run_name(spec.name, out_dir)
+        earlier = finished(spec, run_dir)
         if earlier is not None:
             report(earlier)
         else:
-            todo.append((spec, out_dir / spec.name))
+            todo.append((spec, run_dir))
     if todo and executor == "ray":
         from evsumo.batch.ray_executor import run_ray
 

@@ -20,6 +20,7 @@ import pandas as pd
 
 from evsumo.batch.plan import RunSpec
 from evsumo.batch.runner import RunOutcome
+from evsumo.output.atomic import atomic_path, write_text
 from evsumo.output.kpis import TABLE
 
 KPI_KEYS = [key for key, _, _ in TABLE]
@@ -144,10 +145,11 @@ def write_summary(out_dir: Path, runs: list[RunSpec], outcomes: list[RunOutcome]
     keys = varied_keys(runs)
     per_run = runs_frame(runs, outcomes)
     groups = groups_frame(per_run, keys)
-    per_run.to_csv(out_dir / "runs.csv", index=False)
-    per_run.to_parquet(out_dir / "runs.parquet", index=False)
-    groups.to_csv(out_dir / "summary.csv", index=False)
-    groups.to_parquet(out_dir / "summary.parquet", index=False)
+    for df, name in ((per_run, "runs"), (groups, "summary")):
+        with atomic_path(out_dir / f"{name}.csv") as part:
+            df.to_csv(part, index=False)
+        with atomic_path(out_dir / f"{name}.parquet") as part:
+            df.to_parquet(part, index=False)
     table = groups_markdown(groups, per_run, keys)
     failures = failures_markdown(per_run)
     ok = int((per_run["status"] == "ok").sum())
@@ -155,5 +157,5 @@ def write_summary(out_dir: Path, runs: list[RunSpec], outcomes: list[RunOutcome]
     if failures:
         parts += ["", "## Failed runs", "", failures]
     parts += ["", "## Runs", "", runs_markdown(per_run), ""]
-    (out_dir / "summary.md").write_text("\n".join(parts))
+    write_text(out_dir / "summary.md", "\n".join(parts))
     return table + (f"\n\nFailed runs:\n{failures}" if failures else "")

@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from evsumo.compare.tables import completed  # noqa: E402
+from evsumo.output.atomic import atomic_path, write_text  # noqa: E402
 
 MODE_COLOURS = {"teleport": "tab:blue", "sumo": "tab:red"}
 
@@ -131,7 +132,8 @@ def write_report(result, scenario) -> Path:
                                         service_by_hour_plot(t["service_by_hour"])),
     }
     for name, (_, png) in images.items():
-        (out / name).write_bytes(png)
+        with atomic_path(out / name) as part:
+            part.write_bytes(png)
     n = result.notes
     traffic = n.get("traffic") or "no calibrated profile"
     bg = result.sumo.kpis.get("background_inserted", 0)
@@ -173,6 +175,6 @@ def write_report(result, scenario) -> Path:
     ]
     body = head + "".join(f"<h2>{html.escape(h)}</h2>{c}" for h, c in sections)
     path = out / "report.html"
-    path.write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>evsumo compare"
-                    f"</title><style>{STYLE}</style></head><body>{body}</body></html>\n")
+    write_text(path, f"<!doctype html><html><head><meta charset='utf-8'><title>evsumo compare"
+               f"</title><style>{STYLE}</style></head><body>{body}</body></html>\n")
     return path

@@ -31,8 +31,11 @@ import pandas as pd
 from evsumo.compare import tables
 from evsumo.demand.schema import OPTIONAL, REQUIRED
 from evsumo.engine import setup
-from evsumo.engine.run import RunResult, new_run_dir, run_scenario
+from evsumo.engine.run import RunResult, run_folder, run_scenario
 from evsumo.errors import EvsumoError
+from evsumo.output.atomic import atomic_path, write_text
+from evsumo.output.manifest import MANIFEST
+from evsumo.output.run_folder import check_output_dir, make_dir
 from evsumo.scenario import load_scenario
 from evsumo.scenario.model import Scenario
 
@@ -69,11 +72,13 @@ def teleport_overrides(inputs: Path, fleet_size: int, fleet_file: Path | None) -
 
 def write_inputs(sumo_dir: Path, inputs: Path) -> pd.DataFrame:
     """The SUMO run's snapped trip table and charger sites, as teleport-run inputs."""
-    inputs.mkdir(parents=True, exist_ok=True)
+    make_dir(inputs)
     trips = pd.read_parquet(sumo_dir / "trips.parquet")
     keep = [c for c in REQUIRED + OPTIONAL if c in trips.columns]
-    trips[keep].to_parquet(inputs / "trips.parquet", index=False)
-    shutil.copyfile(sumo_dir / "chargers.csv", inputs / "chargers.csv")
+    with atomic_path(inputs / "trips.parquet") as part:
+        trips[keep].to_parquet(part, index=False)
+    with atomic_path(inputs / "chargers.csv") as part:
+        shutil.copyfile(sumo_dir / "chargers.csv", part)
     return trips[keep]
 
 
@@ -95,10 +100,11 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
     base = load_scenario(path, list(overrides))
     sumo_scn = load_scenario(path, [*overrides, *sumo_overrides(net)])
     # absolute: SUMO resolves output paths in additional files against their own folder
-    out_dir = new_run_dir(base, out, prefix="compare-").resolve()
-    if any(out_dir.glob("*/kpis.json")):
+    out_dir = run_folder(base, out, prefix="compare-").resolve()
+    check_output_dir(out_dir)
+    if any(out_dir.glob("*/kpis.json")) or any(out_dir.glob(f"*/{MANIFEST}")):
         raise EvsumoError(f"{out_dir} already holds runs; give a new --out folder")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_dir(out_dir)
 
     sumo = run_scenario(sumo_scn, out=out_dir / "sumo", progress=progress)
     trips = write_inputs(sumo.run_dir, out_dir / "inputs")
@@ -107,7 +113,8 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
     if sumo_scn.fleet.placement == "uniform":
         lat, lon = _fleet_positions(sumo_scn, size, trips)
         fleet_file = out_dir / "inputs" / "fleet.csv"
-        pd.DataFrame({"lat": lat, "lon": lon}).to_csv(fleet_file, index=False)
+        with atomic_path(fleet_file) as part:
+            pd.DataFrame({"lat": lat, "lon": lon}).to_csv(part, index=False)
     tele_scn = load_scenario(path, [*overrides,
                                     *teleport_overrides(out_dir / "inputs", size, fleet_file)])
     teleport = run_scenario(tele_scn, out=out_dir / "teleport", progress=progress)
@@ -120,11 +127,13 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
     result_tables = build_tables(sumo, teleport, sumo_scn.start)
     for name, df in result_tables.items():
         if name == "leg_pairs":  # one row per leg: large, so Parquet
-            df.to_parquet(out_dir / "leg_pairs.parquet", index=False)
+            with atomic_path(out_dir / "leg_pairs.parquet") as part:
+                df.to_parquet(part, index=False)
         else:
-            df.to_csv(out_dir / f"{name}.csv", index=False)
+            with atomic_path(out_dir / f"{name}.csv") as part:
+                df.to_csv(part, index=False)
     notes["wall_s"] = time.perf_counter() - started
-    (out_dir / "compare.json").write_text(json.dumps(
+    write_text(out_dir / "compare.json", json.dumps(
         {"notes": _plain(notes), "kpis": {"sumo": sumo.kpis, "teleport": teleport.kpis}},
         indent=2, default=_plain_value) + "\n")
     result = CompareResult(out_dir, sumo, teleport, result_tables, notes)

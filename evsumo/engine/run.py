@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 import simpy
@@ -17,8 +18,10 @@ from evsumo.domain.fleet import Chargers
 from evsumo.engine import setup
 from evsumo.engine.simulation import Simulation
 from evsumo.errors import EvsumoError
+from evsumo.output.atomic import atomic_path
 from evsumo.output.recorder import Recorder
 from evsumo.output.results import write_results
+from evsumo.output.run_folder import StagedRun
 from evsumo.scenario.load import write_scenario
 from evsumo.scenario.model import Scenario
 from evsumo.travel.factory import make_travel
@@ -33,39 +36,17 @@ class RunResult:
     wall_s: float
 
 
-#: what a run writes into its folder (SUMO's files all start with ``sumo_``).
-RUN_FILES = ("scenario.toml", "kpis.json", "events.parquet", "legs.parquet",
-             "charging_sessions.parquet", "trips.parquet", "timeseries.parquet", "timeseries.csv",
-             "chargers.csv", "d_trajectory.csv", "fleet_states.png", "pickup_times.png",
-             "chargers.png", "sumo_*")
-
-
-def new_run_dir(scenario: Scenario, out: str | Path | None, prefix: str = "",
-                overwrite: bool = False) -> Path:
-    """``out`` if given, else ``<output.dir>/<prefix><name>-<timestamp>`` (never overwritten).
-
-    A given ``out`` that already holds run files (:data:`RUN_FILES`) is an error, so an earlier
-    run or a user's file of the same name is never replaced silently; with ``overwrite`` those
-    files are removed first (others in the folder are kept), so the folder holds one run.
-    """
+def run_folder(scenario: Scenario, out: str | Path | None, prefix: str = "") -> Path:
+    """``out`` if given, else a new ``<output.dir>/<prefix><name>-<timestamp>`` (not made yet)."""
     if out is not None:
-        path = Path(out)
-        found = [f for pattern in RUN_FILES for f in sorted(path.glob(pattern)) if f.is_file()]
-        if found and not overwrite:
-            names = ", ".join(f.name for f in found[:3]) + (", ..." if len(found) > 3 else "")
-            raise EvsumoError(f"--out {path} already holds run files ({names}); choose a new "
-                              "folder or pass --overwrite to replace that run")
-        for f in found:
-            f.unlink()
-    else:
-        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-        safe = prefix + re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario.name)
-        path = Path(scenario.output.dir) / f"{safe}-{stamp}"
-        n = 1
-        while path.exists():
-            n += 1
-            path = Path(scenario.output.dir) / f"{safe}-{stamp}-{n}"
-    path.mkdir(parents=True, exist_ok=True)
+        return Path(out)
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    safe = prefix + re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario.name)
+    path = Path(scenario.output.dir) / f"{safe}-{stamp}"
+    n = 1
+    while path.exists():
+        n += 1
+        path = Path(scenario.output.dir) / f"{safe}-{stamp}-{n}"
     return path
 
 
@@ -117,38 +98,70 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
                  progress: bool | None = None, overwrite: bool = False) -> RunResult:
     """Simulate ``scenario`` and write its run folder; partial results are kept on failure.
 
-    ``out`` and ``overwrite``: see :func:`new_run_dir`.
+    ``out``: the run folder (default: a new one under ``output.dir``). One that holds an earlier
+    run is refused unless ``overwrite``; the earlier run is replaced only when this one ends
+    (:class:`~evsumo.output.run_folder.StagedRun`). A failure or an interrupt (Ctrl-C, or SIGTERM
+    under the CLI) after the simulation started writes what was computed, with ``kpis.json``
+    ``"partial": true`` and ``sim_time_s``, and re-raises with the folder named.
     """
     started = time.perf_counter()
-    run_dir = new_run_dir(scenario, out, overwrite=overwrite)
-    rng = setup.rng_streams(scenario.seed)
-    policies = setup.build_policies(scenario, rng["matching"])
-    trips, demand_notes = load_demand(scenario, rng["demand"])
-    write_scenario(scenario, run_dir / "scenario.toml")
-    env = simpy.Environment()
-    travel = make_travel(scenario, seed=int(rng["travel"].integers(2**31 - 1)))
-    travel.start(env, run_dir)
-    sim = None
-    bar = None
+    staged = StagedRun(run_folder(scenario, out), overwrite)
+    sim = travel = bar = None
     try:
+        rng = setup.rng_streams(scenario.seed)
+        policies = setup.build_policies(scenario, rng["matching"])
+        trips, demand_notes = load_demand(scenario, rng["demand"])
+        with atomic_path(staged.path / "scenario.toml") as part:
+            write_scenario(scenario, part)
+        env = simpy.Environment()
+        travel = make_travel(scenario, seed=int(rng["travel"].integers(2**31 - 1)))
+        travel.start(env, staged.path)
         sim, trips = prepare_simulation(scenario, env, travel, trips, policies, rng)
         sim.counters.update(demand_notes)
         show = scenario.output.progress if progress is None else progress
         bar, update = _progress(scenario, show)
         sim.run(scenario.duration_s, scenario.output.timeseries_step_s, update)
-    except Exception as exc:
+    except BaseException as exc:
+        _stop(bar, travel)
+        if sim is None:
+            if staged.abandon() is None:
+                raise
+            _reraise(exc, staged, "")
         try:
-            if sim is not None:
-                write_results(run_dir, sim, scenario, trips, time.perf_counter() - started,
-                              partial=True)
+            write_results(staged.path, sim, scenario, trips, time.perf_counter() - started,
+                          partial=True)
         finally:
-            travel.close()
-        if isinstance(exc, EvsumoError):
-            raise EvsumoError(f"{exc} (results so far in {run_dir})") from exc
-        raise
-    finally:
+            staged.commit()
+        _reraise(exc, staged, "results so far")
+    _stop(bar, travel)
+    try:
+        kpis = write_results(staged.path, sim, scenario, trips, time.perf_counter() - started)
+    except BaseException as exc:
+        staged.commit()
+        _reraise(exc, staged, "results so far")
+    return RunResult(staged.commit(), kpis, time.perf_counter() - started)
+
+
+def _stop(bar, travel) -> None:
+    """Close the progress bar and the travel model (SUMO writes its last files then)."""
+    try:
         if bar is not None:
             bar.close()
-    travel.close()
-    kpis = write_results(run_dir, sim, scenario, trips, time.perf_counter() - started)
-    return RunResult(run_dir, kpis, time.perf_counter() - started)
+    finally:
+        if travel is not None:
+            travel.close()
+
+
+def _reraise(exc: BaseException, staged: StagedRun, what: str) -> NoReturn:
+    """Raise ``exc`` again, naming the run folder instead of the staging folder it was in.
+
+    An :class:`EvsumoError` or an interrupt gets ``what`` (e.g. "results so far") and the run
+    folder in its message; other exceptions are raised unchanged.
+    """
+    if isinstance(exc, EvsumoError):
+        text = staged.located(str(exc))
+        raise EvsumoError(f"{text} ({what} in {staged.target})" if what else text) from exc
+    if isinstance(exc, KeyboardInterrupt):
+        raise type(exc)(f"{what} in {staged.target}" if what else
+                        f"stopped before the simulation started; see {staged.target}") from exc
+    raise exc

@@ -10,7 +10,9 @@ import pandas as pd
 
 from evsumo.domain.states import TripState
 from evsumo.output import plots
+from evsumo.output.atomic import atomic_path
 from evsumo.output.kpis import compute_kpis
+from evsumo.output.manifest import RUN_FILES
 
 
 def trip_table(sim, trips: pd.DataFrame) -> pd.DataFrame:
@@ -33,25 +35,41 @@ def trip_table(sim, trips: pd.DataFrame) -> pd.DataFrame:
 
 def write_results(run_dir: Path, sim, scenario, trips: pd.DataFrame, wall_s: float,
                   partial: bool = False) -> dict:
-    """Write every table, the KPIs and the plots; return the KPIs."""
+    """Write every table, the plots and then the KPIs; return the KPIs.
+
+    Each file is written under a temporary name and renamed (:mod:`evsumo.output.atomic`), and
+    ``kpis.json`` comes last: a folder with ``kpis.json`` holds every file of the run.
+    """
     run_dir = Path(run_dir)
+
+    def target(name: str):
+        if name not in RUN_FILES:  # the manifest module lists every file a run writes
+            raise ValueError(f"{name} is not in evsumo.output.manifest.RUN_FILES")
+        return atomic_path(run_dir / name)
+
+    def table_to(df: pd.DataFrame, name: str) -> None:
+        with target(name) as part:
+            if name.endswith(".csv"):
+                df.to_csv(part, index=False)
+            else:
+                df.to_parquet(part, index=False)
+
     events = sim.rec.event_table()
     legs = sim.rec.leg_table()
     sessions = sim.rec.session_table()
     samples = sim.rec.sample_table()
     table = trip_table(sim, trips)
-    events.to_parquet(run_dir / "events.parquet", index=False)
-    legs.to_parquet(run_dir / "legs.parquet", index=False)
-    sessions.to_parquet(run_dir / "charging_sessions.parquet", index=False)
-    table.to_parquet(run_dir / "trips.parquet", index=False)
-    samples.to_parquet(run_dir / "timeseries.parquet", index=False)
-    samples.to_csv(run_dir / "timeseries.csv", index=False)
-    pd.DataFrame({"lat": sim.chargers.lat, "lon": sim.chargers.lon,
-                  "posts": sim.chargers.posts}).to_csv(run_dir / "chargers.csv", index=False)
+    table_to(events, "events.parquet")
+    table_to(legs, "legs.parquet")
+    table_to(sessions, "charging_sessions.parquet")
+    table_to(table, "trips.parquet")
+    table_to(samples, "timeseries.parquet")
+    table_to(samples, "timeseries.csv")
+    table_to(pd.DataFrame({"lat": sim.chargers.lat, "lon": sim.chargers.lon,
+                           "posts": sim.chargers.posts}), "chargers.csv")
     trajectory = getattr(sim.policies.selector, "trajectory", None)
     if trajectory is not None:
-        pd.DataFrame(trajectory, columns=["time_s", "d"]).to_csv(run_dir / "d_trajectory.csv",
-                                                                 index=False)
+        table_to(pd.DataFrame(trajectory, columns=["time_s", "d"]), "d_trajectory.csv")
     kpis = compute_kpis(table, legs, sessions, samples, sim.fleet.size, sim.chargers.size,
                         scenario.duration_h)
     kpis.update(sim.counters)
@@ -69,14 +87,16 @@ def write_results(run_dir: Path, sim, scenario, trips: pd.DataFrame, wall_s: flo
     })
     if trajectory is not None:
         kpis["adaptive_d_max"] = int(max(d for _, d in trajectory))
-    (run_dir / "kpis.json").write_text(json.dumps(_plain(kpis), indent=2) + "\n")
     if scenario.output.plots and len(samples) > 1:
-        plots.stack_plot(samples, table, run_dir / "fleet_states.png", scenario.name)
+        with target("fleet_states.png") as part:
+            plots.stack_plot(samples, table, part, scenario.name)
         done = table["state"].to_numpy() == TripState.COMPLETED
-        plots.pickup_histogram(table["pickup_s"].to_numpy()[done] / 60.0,
-                               run_dir / "pickup_times.png")
-        plots.charger_scatter(table, sim.chargers.lat, sim.chargers.lon,
-                              run_dir / "chargers.png")
+        with target("pickup_times.png") as part:
+            plots.pickup_histogram(table["pickup_s"].to_numpy()[done] / 60.0, part)
+        with target("chargers.png") as part:
+            plots.charger_scatter(table, sim.chargers.lat, sim.chargers.lon, part)
+    with target("kpis.json") as part:
+        part.write_text(json.dumps(_plain(kpis), indent=2) + "\n")
     return kpis
 
 

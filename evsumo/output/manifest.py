@@ -1,0 +1,111 @@
+"""The files of a run folder: what a run writes, and the manifest that says which files it wrote.
+
+Every run writes ``manifest.json`` listing the files it created (everything that appeared in its
+staging folder, SUMO's outputs included). ``--overwrite`` removes exactly those files and the
+manifest, so a file evsumo did not write (a user's ``notes.txt`` or ``sumo_notes.txt``) is never
+deleted. A folder written by an evsumo from before manifests holds run files but no manifest:
+it counts as a run, and ``--overwrite`` removes only the files of :data:`RUN_FILES` in it.
+"""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from pathlib import Path, PurePosixPath
+
+from evsumo.errors import EvsumoError
+from evsumo.output.atomic import write_text
+
+MANIFEST = "manifest.json"
+
+#: every file a run writes under a fixed name, with what it holds (the writer may write no other).
+RUN_FILES: dict[str, str] = {
+    "scenario.toml": "the resolved scenario",
+    "events.parquet": "one row per state change of a car, trip or charger",
+    "legs.parquet": "every driven leg",
+    "trips.parquet": "every request and its outcome",
+    "charging_sessions.parquet": "every charging session",
+    "timeseries.parquet": "cars per state, average SoC, busy chargers, queue over time",
+    "timeseries.csv": "the same time series as CSV",
+    "chargers.csv": "the charging stations",
+    "d_trajectory.csv": "adaptive_d's d over time",
+    "fleet_states.png": "the demand-curve stack plot",
+    "pickup_times.png": "the pickup-time histogram",
+    "chargers.png": "the charger map",
+    "sumo_log.txt": "SUMO's log (SUMO mode)",
+    "sumo_edgedata.xml": "SUMO's hourly edge data (SUMO mode)",
+    "sumo_speed_by_hour.csv": "fleet speeds by hour (SUMO mode)",
+    "sumo_tripinfo.xml": "sumo.outputs",
+    "sumo_fcd.xml": "sumo.outputs",
+    "sumo_summary.xml": "sumo.outputs",
+    "sumo_vehroutes.xml": "sumo.outputs",
+    "sumo_statistics.xml": "sumo.outputs",
+    "kpis.json": "the KPIs; written last, with \"partial\" and \"sim_time_s\"",
+}
+
+
+def help_text(width: int = 100) -> str:
+    """One paragraph naming the files of a run folder, for ``evsumo run --help``."""
+    names = [n for n in RUN_FILES if not n.startswith("sumo_")]
+    text = (f"Results go to a run folder (--out, or <output.dir>/<name>-<time>): "
+            f"{', '.join(names)}, sumo_* files in SUMO mode, and {MANIFEST} listing the files "
+            f"the run wrote (--overwrite removes only those).")
+    return textwrap.fill(text, width)
+
+
+def files_in(folder: Path) -> list[str]:
+    """Every regular file under ``folder``, as sorted relative POSIX paths."""
+    folder = Path(folder)
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file())
+
+
+def write_manifest(folder: Path, files: list[str]) -> None:
+    """Write ``folder/manifest.json`` listing ``files`` (relative paths)."""
+    from evsumo import __version__
+
+    write_text(folder / MANIFEST, json.dumps({"evsumo": __version__, "files": sorted(files)},
+                                             indent=2) + "\n")
+
+
+def _inside(name: object) -> bool:
+    """A manifest entry that names a file inside the folder (no absolute path, no ``..``)."""
+    if not isinstance(name, str) or not name or "\\" in name:
+        return False
+    path = PurePosixPath(name)
+    return not path.is_absolute() and ".." not in path.parts and name != MANIFEST
+
+
+def earlier_run(folder: Path) -> list[str] | None:
+    """The files of the run already in ``folder`` (present ones only), or None if it holds none.
+
+    From its manifest; without one (a run of an evsumo from before manifests), the files of
+    :data:`RUN_FILES` present. An unreadable manifest is an error: the run is not guessed.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    manifest = folder / MANIFEST
+    if manifest.is_file():
+        try:
+            listed = json.loads(manifest.read_text())["files"]
+            if not isinstance(listed, list):
+                raise TypeError("files is not a list")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise EvsumoError(f"{manifest}: not a readable evsumo manifest ({exc}); move the "
+                              "folder's files away or choose another folder") from exc
+        return [n for n in listed if _inside(n) and (folder / n).is_file()]
+    present = [n for n in RUN_FILES if (folder / n).is_file()]
+    return present or None
+
+
+def remove_run(folder: Path, files: list[str]) -> None:
+    """Remove ``files`` (an earlier run's, see :func:`earlier_run`) and the manifest."""
+    folder = Path(folder)
+    for name in files:
+        path = folder / name
+        path.unlink(missing_ok=True)
+        for parent in path.parents:  # a sub-folder the run made, once empty
+            if parent == folder or any(parent.iterdir()):
+                break
+            parent.rmdir()
+    (folder / MANIFEST).unlink(missing_ok=True)

@@ -22,7 +22,7 @@ def exit_code(exc: KeyboardInterrupt) -> int:
 
 
 def _raise_terminated(signum, frame) -> None:
-    raise Terminated(f"got signal {signal.Signals(signum).name}")
+    raise Terminated
 
 
 def _in_main_thread() -> bool:

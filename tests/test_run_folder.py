@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import errno
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -167,18 +168,24 @@ def test_unusable_output_folders_are_refused_before_the_run(tmp_path, capsys, ca
                                      ["run", str(QUICK), "--hours", "0.5", "--no-progress",
                                       "--no-plots"]], ids=["fields", "policies", "run"])
 def test_a_closed_stdout_ends_quietly(tmp_path, command):
-    """``evsumo ... | head -1``: exit 141 (128 + SIGPIPE), no traceback on stderr."""
+    """``evsumo ... | head -1``: exit 141 (128 + SIGPIPE), no traceback on stderr.
+
+    The pipe's reader is gone before evsumo writes (as after ``head -1`` read its line), so
+    every write fails, whatever the timing.
+    """
     if command[0] == "run":
         command = [*command, "--out", str(tmp_path / "run")]
-    proc = subprocess.Popen([sys.executable, "-m", "evsumo", *command], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, cwd=tmp_path)
-    first = proc.stdout.readline()
-    proc.stdout.close()                                  # what `head -1` does
-    err = proc.stderr.read().decode()
-    assert proc.wait(timeout=120) == 141, err
-    assert first and err == ""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "evsumo", *command], stdout=write_end,
+                              stderr=subprocess.PIPE, cwd=tmp_path, timeout=300)
+    finally:
+        os.close(write_end)
+    err = proc.stderr.decode()
+    assert proc.returncode == 141 and err == "", err
     if command[0] == "run":
-        assert (tmp_path / "run" / "kpis.json").is_file()
+        assert (tmp_path / "run" / "kpis.json").is_file()   # the run finished and is kept
 
 
 def test_every_file_name_the_writer_uses_is_a_run_file():

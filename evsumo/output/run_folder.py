@@ -67,10 +67,11 @@ class StagedRun:
             raise EvsumoError(f"--out {self.target} already holds run files ({names}); choose "
                               "a new folder or pass --overwrite to replace that run")
         self._check_no_clash(earlier or [], manifest.RUN_FILES)
-        parent = make_dir(self.target.parent)
+        where = self.target.resolve()  # `--out .` is staged beside the folder, not in it
+        parent = make_dir(where.parent)
         try:
-            self.path = Path(tempfile.mkdtemp(prefix=f".{self.target.name}{STAGING_MARK}",
-                                              dir=parent)).resolve()
+            self.path = Path(tempfile.mkdtemp(prefix=f".{where.name[:200]}{STAGING_MARK}",
+                                              dir=parent))
         except OSError as exc:
             raise EvsumoError(f"cannot write in {parent}: {exc.strerror or exc}") from exc
 
@@ -103,7 +104,7 @@ class StagedRun:
             for name in [manifest.MANIFEST, *sorted(files, key=lambda f: f == "kpis.json")]:
                 dest = self.target / name
                 dest.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(self.path / name, dest)
+                shutil.move(self.path / name, dest)  # a rename, or a copy onto a mount point
             shutil.rmtree(self.path, ignore_errors=True)
         return self.target
 

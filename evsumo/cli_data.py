@@ -17,6 +17,8 @@ from evsumo.demand.tlc import load_tlc
 from evsumo.demand.tlc_synth import learn_demand, peak_concurrent_trips
 from evsumo.demand.zones import TaxiZones
 from evsumo.errors import EvsumoError
+from evsumo.output.atomic import atomic_path
+from evsumo.output.run_folder import check_output_dir, make_dir
 
 
 def register(subparsers) -> None:
@@ -164,13 +166,18 @@ def _is_trip_table(path: Path) -> bool:
 
 
 def _check_output(path: Path) -> None:
+    """Before the work: a .parquet/.csv name, not a folder, in a folder that can be written."""
     if path.suffix.lower() not in {".parquet", ".pq", ".csv"}:
         raise EvsumoError(f"{path}: output must end in .parquet or .csv")
+    if path.is_dir():
+        raise EvsumoError(f"--out {path} is a folder; give a file name")
+    check_output_dir(path.parent)
 
 
 def _write_trips(trips: pd.DataFrame, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() == ".csv":
-        trips.to_csv(path, index=False)
-    else:
-        trips.to_parquet(path, index=False)
+    make_dir(path.parent)
+    with atomic_path(path) as part:
+        if path.suffix.lower() == ".csv":
+            trips.to_csv(part, index=False)
+        else:
+            trips.to_parquet(part, index=False)

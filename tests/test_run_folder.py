@@ -141,7 +141,7 @@ def test_disk_full_while_writing_is_a_clear_error_and_no_file_is_half_written(
 
 @pytest.mark.parametrize("case", ["out_is_a_file", "out_under_a_file", "output_dir_is_a_file",
                                   "cannot_create", "compare_out_is_a_file",
-                                  "batch_out_under_a_file"])
+                                  "batch_out_under_a_file", "data_out_under_a_file"])
 def test_unusable_output_folders_are_refused_before_the_run(tmp_path, capsys, case):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
@@ -154,6 +154,8 @@ def test_unusable_output_folders_are_refused_before_the_run(tmp_path, capsys, ca
         "cannot_create": run_args(Path("/proc") / "evsumo-run"),
         "compare_out_is_a_file": ["compare", str(QUICK), "--hours", "1", "--out", str(blocker)],
         "batch_out_under_a_file": ["batch", str(QUICK), "--out", str(blocker / "batch")],
+        "data_out_under_a_file": ["data", "tlc", str(QUICK), "--out",
+                                  str(blocker / "trips.parquet")],
     }[case]
     if case == "cannot_create" and not sys.platform.startswith("linux"):
         pytest.skip("needs Linux's /proc")

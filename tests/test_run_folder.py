@@ -14,9 +14,10 @@ import pandas as pd
 import pytest
 
 from evsumo.cli import main
+from evsumo.errors import EvsumoError
 from evsumo.output.atomic import PART_MARK
 from evsumo.output.manifest import MANIFEST, RUN_FILES
-from evsumo.output.run_folder import STAGING_MARK
+from evsumo.output.run_folder import STAGING_MARK, StagedRun
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
 
@@ -200,3 +201,23 @@ def test_every_file_name_the_writer_uses_is_a_run_file():
         if not name.startswith("sumo_"):
             assert name in text.replace("\n", " "), name
     assert MANIFEST in text
+
+
+def test_two_runs_into_one_folder_at_once_never_delete_each_other(tmp_path):
+    """Both checked the folder while it was free; the second to finish must not remove the
+    first (a default folder name moves on to -2; a given --out is refused, files kept)."""
+    for fresh in (True, False):
+        target = tmp_path / f"runs-{fresh}"
+        first, second = StagedRun(target, fresh=fresh), StagedRun(target, fresh=fresh)
+        (first.path / "kpis.json").write_text('{"run": 1}')
+        (second.path / "kpis.json").write_text('{"run": 2}')
+        assert first.commit() == target
+        if fresh:
+            assert second.commit() == tmp_path / f"runs-{fresh}-2"
+        else:
+            with pytest.raises(EvsumoError, match="got another run's files"):
+                second.commit()
+            assert (second.path / "kpis.json").read_text() == '{"run": 2}'
+            second.discard()
+        assert (target / "kpis.json").read_text() == '{"run": 1}'
+    assert leftovers(tmp_path) == []

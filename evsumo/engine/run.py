@@ -105,7 +105,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
     ``"partial": true`` and ``sim_time_s``, and re-raises with the folder named.
     """
     started = time.perf_counter()
-    staged = StagedRun(run_folder(scenario, out), overwrite)
+    staged = StagedRun(run_folder(scenario, out), overwrite, fresh=out is None)
     sim = travel = bar = None
     try:
         rng = setup.rng_streams(scenario.seed)

@@ -54,12 +54,14 @@ class StagedRun:
     """A run folder being written: ``path`` (staging) becomes ``target`` on :meth:`commit`.
 
     Made only after the checks: ``target`` is (or can be) a writable folder, and it holds no
-    earlier run unless ``overwrite``.
+    earlier run unless ``overwrite``. A ``fresh`` target is a name chosen to be new (the default
+    run folder): if another run took it meanwhile, the run goes to ``<target>-2``, ``-3``, ...
     """
 
-    def __init__(self, target: Path, overwrite: bool = False):
+    def __init__(self, target: Path, overwrite: bool = False, fresh: bool = False):
         self.target = Path(target)
         self.overwrite = overwrite
+        self.fresh = fresh
         check_output_dir(self.target)
         earlier = manifest.earlier_run(self.target)
         if earlier and not overwrite:
@@ -95,10 +97,18 @@ class StagedRun:
         with signals_deferred():
             files = [f for f in manifest.files_in(self.path) if PART_MARK not in f]
             manifest.write_manifest(self.path, files)
+            if self.fresh:
+                base, n = self.target, 1
+                while self.target.exists():
+                    n += 1
+                    self.target = base.with_name(f"{base.name}-{n}")
             if not self.target.exists():
                 os.rename(self.path, self.target)
                 return self.target
             earlier = manifest.earlier_run(self.target) or []
+            if earlier and not self.overwrite:
+                raise EvsumoError(f"{self.target} got another run's files while this one ran; "
+                                  f"this run's files are in {self.path}")
             self._check_no_clash(earlier, files, f" (this run's files are in {self.path})")
             manifest.remove_run(self.target, earlier)
             for name in [manifest.MANIFEST, *sorted(files, key=lambda f: f == "kpis.json")]:

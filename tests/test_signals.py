@@ -127,7 +127,7 @@ def test_second_ctrl_c_while_writing_leaves_no_half_written_file(tmp_path, monke
     scenario = load_scenario(QUICK, ["duration_h=1", "output.plots=false",
                                      "output.progress=false"])
     out = tmp_path / "run"
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt, match=f"results so far in {out}"):
         run_scenario(scenario, out=out)
     assert sorted(f.name for f in out.iterdir()) == ["events.parquet", MANIFEST, "scenario.toml"]
     pd.read_parquet(out / "events.parquet")

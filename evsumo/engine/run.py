@@ -130,8 +130,10 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
         try:
             write_results(staged.path, sim, scenario, trips, time.perf_counter() - started,
                           partial=True)
-        finally:
+        except BaseException as again:  # a second Ctrl-C, a full disk: keep what was written
             staged.commit()
+            _reraise(again, staged, "results so far")
+        staged.commit()
         _reraise(exc, staged, "results so far")
     _stop(bar, travel)
     try:

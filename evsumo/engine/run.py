@@ -107,6 +107,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
     started = time.perf_counter()
     staged = StagedRun(run_folder(scenario, out), overwrite, fresh=out is None)
     sim = travel = bar = None
+    simulated = False
     try:
         rng = setup.rng_streams(scenario.seed)
         policies = setup.build_policies(scenario, rng["matching"])
@@ -121,24 +122,22 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
         show = scenario.output.progress if progress is None else progress
         bar, update = _progress(scenario, show)
         sim.run(scenario.duration_s, scenario.output.timeseries_step_s, update)
+        _stop(bar, travel)
+        simulated = True
+        kpis = write_results(staged.path, sim, scenario, trips, time.perf_counter() - started)
     except BaseException as exc:
         _stop(bar, travel)
         if sim is None:
             if staged.abandon() is None:
                 raise
             _reraise(exc, staged, "")
-        try:
-            write_results(staged.path, sim, scenario, trips, time.perf_counter() - started,
-                          partial=True)
-        except BaseException as again:  # a second Ctrl-C, a full disk: keep what was written
-            staged.commit()
-            _reraise(again, staged, "results so far")
-        staged.commit()
-        _reraise(exc, staged, "results so far")
-    _stop(bar, travel)
-    try:
-        kpis = write_results(staged.path, sim, scenario, trips, time.perf_counter() - started)
-    except BaseException as exc:
+        if not simulated:
+            try:
+                write_results(staged.path, sim, scenario, trips, time.perf_counter() - started,
+                              partial=True)
+            except BaseException as again:  # a second Ctrl-C, a full disk: keep what was written
+                staged.commit()
+                _reraise(again, staged, "results so far")
         staged.commit()
         _reraise(exc, staged, "results so far")
     return RunResult(staged.commit(), kpis, time.perf_counter() - started)

@@ -14,6 +14,7 @@ import pyarrow.parquet as pq
 from evsumo.demand.calibrate import fit_correction, plot_calibration, save_calibration
 from evsumo.demand.schema import read_trips
 from evsumo.demand.tlc import load_tlc
+from evsumo.demand.tlc_download import BASE_URL, BASE_URL_ENV, download_month
 from evsumo.demand.tlc_synth import learn_demand, peak_concurrent_trips
 from evsumo.demand.zones import TaxiZones
 from evsumo.errors import EvsumoError
@@ -25,12 +26,20 @@ def register(subparsers) -> None:
     sub = data.add_subparsers(dest="data_command", required=True,
                               metavar="{tlc,calibrate,synth}")
 
-    tlc = sub.add_parser("tlc", help="clean TLC trip file(s) into a trip table",
+    tlc = sub.add_parser("tlc", help="download a TLC month; clean TLC trip file(s) into a "
+                         "trip table",
                          description="Read official TLC yellow-taxi Parquet/CSV files (zone ids or "
                          "coordinates), apply the paper's filters and write the trip table; "
-                         "prints each filter's drop count.")
-    tlc.add_argument("files", nargs="+", type=Path, metavar="FILE")
-    tlc.add_argument("--out", type=Path, required=True, help="trip table (.parquet or .csv)")
+                         "prints each filter's drop count. --download fetches a month from the "
+                         "TLC's site into the cache ($EVSUMO_CACHE/tlc, default "
+                         "~/.cache/evsumo/tlc) first.")
+    tlc.add_argument("files", nargs="*", type=Path, metavar="FILE")
+    tlc.add_argument("--download", nargs=2, metavar=("KIND", "YYYY-MM"),
+                     help="fetch the month's Parquet (KIND: yellow or green) into the cache, "
+                     "checked (size, Parquet, TLC columns, sha256); with --out also clean it")
+    tlc.add_argument("--base-url", metavar="URL",
+                     help=f"where the monthly files are (default: ${BASE_URL_ENV} or {BASE_URL})")
+    tlc.add_argument("--out", type=Path, help="trip table (.parquet or .csv) to write")
     tlc.add_argument("--start", help="scenario start, local time (default: midnight of the first "
                      "pickup)")
     tlc.add_argument("--end", help="end of the window, exclusive (default: none)")
@@ -87,8 +96,21 @@ def _add_load_options(parser: argparse.ArgumentParser) -> None:
 
 def _cmd_tlc(args) -> int:
     t0 = time.perf_counter()
-    _check_output(args.out)
-    trips, report = _load(args, args.files, _parse_time(args.start, "--start"),
+    files = list(args.files)
+    if not files and not args.download:
+        raise EvsumoError("data tlc: give TLC FILE(s) or --download KIND YYYY-MM")
+    if args.out is None and files:
+        raise EvsumoError("data tlc: --out is required to write a trip table")
+    if args.out is not None:
+        _check_output(args.out)
+    if args.download:
+        path, fresh = download_month(*args.download, base_url=args.base_url)
+        print(f"{'downloaded' if fresh else 'in the cache'}: {path} "
+              f"({path.stat().st_size:,} bytes, sha256 in {path.name}.sha256)")
+        files.append(path)
+        if args.out is None:
+            return 0
+    trips, report = _load(args, files, _parse_time(args.start, "--start"),
                           _parse_time(args.end, "--end"))
     _write_trips(trips, args.out)
     print(report.to_text())

@@ -18,7 +18,12 @@ from evsumo.scenario.model import Scenario
 def _tlc_files(scenario: Scenario) -> list[Path]:
     d = scenario.demand
     names = list(d.files) + ([d.file] if d.file else [])
-    return [scenario.resolve(n) for n in names]
+    files = [scenario.resolve(n) for n in names]
+    if d.tlc_month:
+        from evsumo.demand.tlc_download import month_file
+
+        files.append(month_file(d.tlc_month, progress=scenario.output.progress))
+    return files
 
 
 def _zones(scenario: Scenario):

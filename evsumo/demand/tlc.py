@@ -283,6 +283,12 @@ def _resolve_columns(path: Path, names: Iterable[str]) -> tuple[dict[str, str], 
     return {c: found[c] for c in wanted}, schema
 
 
+def check_columns(path: Path, names: Iterable[str]) -> str:
+    """The schema (``zone``/``coordinate``) of a TLC file with columns ``names``; EvsumoError
+    naming the missing columns when it is not a TLC trip file."""
+    return _resolve_columns(path, names)[1]
+
+
 def _to_number(values: pd.Series, what: str) -> pd.Series:
     """Numeric column as float; unparsable cells become NaN, a wholly unparsable one is an
     error."""

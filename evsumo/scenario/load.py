@@ -103,9 +103,17 @@ def _cross_checks(s: Scenario) -> None:
         raise EvsumoError("scenario key chargers.file: required when placement = 'file'")
     if s.demand.source == "file" and not s.demand.file:
         raise EvsumoError("scenario key demand.file: required when source = 'file'")
-    if s.demand.source in ("tlc", "tlc_synth") and not (s.demand.file or s.demand.files):
+    if s.demand.source in ("tlc", "tlc_synth") and not (
+            s.demand.file or s.demand.files or s.demand.tlc_month):
         raise EvsumoError(f"scenario key demand.file: required when source = "
-                          f"'{s.demand.source}'")
+                          f"'{s.demand.source}' (or demand.files, demand.tlc_month)")
+    if s.demand.tlc_month:
+        from evsumo.demand.tlc_download import parse_month
+
+        try:
+            parse_month(s.demand.tlc_month)
+        except EvsumoError as exc:
+            raise EvsumoError(f"scenario key demand.tlc_month: {exc}") from None
 
 
 def _check_policy_names(s: Scenario) -> None:

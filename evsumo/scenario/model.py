@@ -151,6 +151,9 @@ class DemandSection:
     file: str = _f("", "file: trip table path (CSV/Parquet); tlc/tlc_synth: TLC file(s), "
                    "relative paths resolved against the data folder")
     files: tuple[str, ...] = _f((), "tlc: several TLC files")
+    tlc_month: str = _f("", "tlc/tlc_synth: a month of the TLC's trip records, KIND:YYYY-MM "
+                        "(e.g. yellow:2024-05), downloaded into the cache when missing "
+                        "(`evsumo data tlc --download`)")
     trips_per_day: float = _f(75000.0, "tlc_synth: target daily volume", POSITIVE)
     manhattan_only: bool = _f(False, "tlc/tlc_synth: keep trips with both ends in Manhattan")
     lat_percentiles: tuple[float, float] = _f((0.0, 100.0), "tlc: latitude percentile window",

@@ -17,8 +17,10 @@ PATH is a scenario file, a folder (every *.toml under it), or a grid file:
   [batch.set]
   duration_h = 1.0                       # fixed overrides for every run
 Each run writes OUT/<run name>/. A run is not repeated once finished (kpis.json complete and a
-`done` marker); killed or failed runs are run again by the next call. A failed run is recorded
-(OUT/<run>/error.txt, status "failed") and the others go on; the exit code is then 1.
+`done` marker whose fingerprint matches: scenario, overrides and the content of every file the
+run reads); killed or failed runs, and runs whose inputs changed, are run again by the next
+call. A failed run is recorded (OUT/<run>/error.txt, status "failed") and the others go on; the
+exit code is then 1.
 Summary: OUT/runs.csv|parquet (one row per run), OUT/summary.csv|parquet|md (mean ± std over
 seeds). See docs/batch.md.
 """
@@ -37,8 +39,9 @@ def register(subparsers) -> None:
     p.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="local processes (default) or Ray tasks (pip install 'evsumo[ray]')")
     p.add_argument("--ray-address", metavar="ADDR",
-                   help="Ray cluster: 'auto' (this node's) or ray://HOST:10001 (default: start a "
-                   "local Ray instance)")
+                   help="Ray cluster: 'auto' (this node's), HOST:PORT (the head's `ray start "
+                   "--head --port`), or ray://HOST:10001 (Ray Client); default: start a local "
+                   "Ray instance")
     p.add_argument("--out", type=Path,
                    help="batch folder (default: runs/batch-<first PATH's name>)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -67,8 +70,9 @@ def cmd_batch(args) -> int:
     runs = plan_batch(args.paths, overrides)
     out = args.out or _default_out(args.paths[0])
     if args.dry_run:
+        hashes: dict = {}
         for spec in runs:
-            state = "finished" if finished(spec, out / spec.name) else "to run"
+            state = "finished" if finished(spec, out / spec.name, hashes) else "to run"
             print(f"{spec.name}  {state}  {' '.join(spec.overrides)}")
         print(f"{len(runs)} runs, batch folder {out}")
         return 0

@@ -7,6 +7,12 @@ from pathlib import Path
 
 import pytest
 
+# Ray in the tests stays on the loopback and sends nothing out: with cluster mode off, Ray takes
+# 127.0.0.1 as this node's address instead of the machine's network address (Ray reads both
+# variables when it is imported, so they are set before any test imports it).
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+
 
 @pytest.fixture(scope="session")
 def data_dir() -> Path:

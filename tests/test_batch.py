@@ -5,10 +5,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -184,6 +191,125 @@ def test_resume_reruns_only_unfinished_runs(tiny, tmp_path):
     assert not any(o.reused for o in run_batch(changed, out, jobs=2))
 
 
+FILE_DEMAND = """\
+[demand]
+source = "file"
+file = "trips.csv"
+[travel]
+calibration = "cal.toml"
+"""
+
+
+def _write_trips(path: Path, rate_per_min: float, seed: int = 0) -> None:
+    from evsumo.demand.synthetic import poisson_trips
+
+    rng = np.random.default_rng(seed)
+    poisson_trips(rate_per_min, 1800.0, (40.75, 40.77, -73.99, -73.97), rng).to_csv(
+        path, index=False)
+
+
+def _write_calibration(path: Path, factor: float) -> None:
+    path.write_text(f"correction_factor = {factor}\nspeed_mph = 11.0\nr2 = 0.9\n"
+                    "test_mse = 1.0\nn_train = 80\nn_test = 20\ndistance = \"haversine\"\n")
+
+
+def test_a_run_whose_input_files_changed_is_rerun(tiny, tmp_path, capsys):
+    tiny.write_text(TINY.replace('[demand]\nsource = "synthetic"\nrate_per_min = 2.0\n', "")
+                    + FILE_DEMAND)
+    trips, cal = tiny.parent / "trips.csv", tiny.parent / "cal.toml"
+    _write_trips(trips, 2.0)
+    _write_calibration(cal, 1.35)
+    grid = _grid(tiny.parent, '[batch]\nbase = "tiny.toml"\nseeds = [1, 2]\n')
+    out = tmp_path / "out"
+    argv = ["batch", str(grid), "--jobs", "2", "--out", str(out)]
+
+    def batch() -> tuple[list[str], pd.DataFrame]:
+        assert _cli(argv) == 0
+        err = capsys.readouterr().err
+        return ([line.split("  ")[1] for line in err.splitlines() if line.startswith("[")],
+                pd.read_csv(out / "runs.csv"))
+
+    how, first = batch()
+    assert how == ["ok", "ok"]
+    marker = json.loads((out / "tiny-seed=1" / DONE).read_text())
+    assert marker["inputs"]["demand.file"]["path"] == str(trips.resolve())
+    assert marker["inputs"]["travel.calibration"]["sha256"] is not None
+    assert batch()[0] == ["done earlier"] * 2
+    os.utime(trips)  # touched, same content: still finished
+    assert batch()[0] == ["done earlier"] * 2
+    _write_trips(trips, 3.0)  # another trip file under the same name
+    how, second = batch()
+    assert how == ["ok", "ok"]
+    assert (second["requests"] > first["requests"]).all()
+    assert batch()[0] == ["done earlier"] * 2
+    _write_calibration(cal, 1.5)
+    how, third = batch()
+    assert how == ["ok", "ok"]
+    assert (third["avg_pickup_time_min"] != second["avg_pickup_time_min"]).all()
+    assert (third["requests"] == second["requests"]).all()
+
+
+def test_run_inputs_follow_the_scenario(tmp_path, monkeypatch, data_dir):
+    from evsumo.batch.inputs import input_hashes, run_inputs
+    from evsumo.scenario import load_scenario
+
+    monkeypatch.setenv("EVSUMO_NETWORKS", str(tmp_path / "networks"))
+    assert run_inputs(load_scenario(None)) == {}  # synthetic teleport: reads no file
+    sumo = load_scenario(None, ['travel.model="sumo"', 'sumo.net="grid"'])
+    files = run_inputs(sumo)
+    assert files == {"sumo.net": tmp_path / "networks/grid/grid.net.xml.gz",
+                     "traffic profile": tmp_path / "networks/grid/traffic.toml"}
+    assert all(v["sha256"] is None for v in input_hashes(sumo).values())
+    with_bg = load_scenario(None, ['travel.model="sumo"', "sumo.background_rate_per_h=100"])
+    assert "traffic profile" not in run_inputs(with_bg)  # not read with background traffic
+    tlc = load_scenario(None, ['demand.source="tlc"', 'demand.file="tlc/samples/'
+                               'yellow_tripdata_2025-02_sample5k.parquet"'])
+    files = run_inputs(tlc)
+    assert files["demand.file"] == data_dir / "tlc/samples/yellow_tripdata_2025-02_sample5k.parquet"
+    assert files["demand.zones"] == data_dir / "tlc" / "taxi_zones"
+    hashes = input_hashes(tlc)
+    assert all(len(v["sha256"]) == 64 for v in hashes.values())
+
+
+@pytest.mark.sumo
+def test_a_sumo_run_is_rerun_when_its_network_or_traffic_profile_changes(tiny, tmp_path,
+                                                                        monkeypatch, capsys):
+    import gzip
+
+    from evsumo.network.build import file_sha256, grid_network
+
+    networks = tmp_path / "networks"
+    monkeypatch.setenv("EVSUMO_NETWORKS", str(networks))
+    plain = grid_network(tmp_path / "grid.net.xml", 6, 250.0)
+    net = networks / "grid" / "grid.net.xml.gz"
+    net.parent.mkdir(parents=True)
+    net.write_bytes(gzip.compress(plain.read_bytes(), mtime=0))
+    tiny.write_text(TINY.replace("rate_per_min = 2.0", "rate_per_min = 2.0\n"
+                                 "bounds = [40.751, 40.762, -73.989, -73.975]")
+                    + '[travel]\nmodel = "sumo"\n[sumo]\nnet = "grid"\n')
+    out = tmp_path / "out"
+    argv = ["batch", str(tiny), "--jobs", "1", "--out", str(out)]
+
+    def batch() -> tuple[str, float]:
+        assert _cli(argv) == 0, capsys.readouterr()
+        err = capsys.readouterr().err
+        line = next(line for line in err.splitlines() if line.startswith("["))
+        return line.split("  ")[1], float(pd.read_csv(out / "runs.csv")["avg_pickup_time_min"][0])
+
+    how, plain_kpi = batch()
+    assert how == "ok"
+    assert batch()[0] == "done earlier"
+    hours = "[hours]\nrate_per_h = [" + ", ".join(["0"] * 24) + "]\nspeed_factor = [" + \
+        ", ".join(["0.5"] * 24) + "]\n"
+    (net.parent / "traffic.toml").write_text(f'net_sha256 = "{file_sha256(net)}"\n{hours}')
+    how, slow_kpi = batch()
+    assert how == "ok" and slow_kpi > plain_kpi  # the profile (half speed) is applied
+    assert batch()[0] == "done earlier"
+    grid_network(plain, 6, 260.0)  # the network rebuilt differently
+    net.write_bytes(gzip.compress(plain.read_bytes(), mtime=0))
+    assert batch()[0] == "ok"
+
+
 def test_dry_run_lists_runs_without_running(tiny, tmp_path, capsys):
     grid = _grid(tiny.parent, '[batch]\nbase = "tiny.toml"\nseeds = [1, 2]\n')
     assert _cli(["batch", str(grid), "--out", str(tmp_path / "o"), "--dry-run"]) == 0
@@ -198,11 +324,90 @@ def test_ray_without_ray_is_a_clear_error(tiny, tmp_path, monkeypatch):
         _cli(["batch", str(tiny), "--ray-address", "auto"])
 
 
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _same_kpis(a: list[RunOutcome], b: list[RunOutcome]) -> bool:
+    def strip(o):
+        return {k: v for k, v in o.kpis.items() if k != "wall_s"}
+
+    return [strip(o) for o in a] == [strip(o) for o in b]
+
+
 def test_ray_executor_on_a_local_instance(tiny, tmp_path):
-    pytest.importorskip("ray")
+    import ray
+
     grid = _grid(tiny.parent, '[batch]\nbase = "tiny.toml"\nseeds = [1, 2]\n')
-    outcomes = run_batch(plan_batch([grid]), tmp_path / "o", jobs=2, executor="ray")
-    assert [o.status for o in outcomes] == ["ok", "ok"]
+    runs = plan_batch([grid])
+    local = run_batch(runs, tmp_path / "local", jobs=2)
+    temp = tempfile.mkdtemp(prefix="evsumo-ray-")  # short: Ray's socket paths have a length cap
+    ray.init(num_cpus=2, object_store_memory=80 * 2**20, include_dashboard=False,
+             log_to_driver=False, _temp_dir=temp)
+    try:
+        outcomes = run_batch(runs, tmp_path / "ray", jobs=2, executor="ray")
+        assert [o.status for o in outcomes] == ["ok", "ok"], [o.error for o in outcomes]
+        assert not any(o.reused for o in outcomes)
+        assert _same_kpis(outcomes, local)  # a run's results do not depend on the executor
+        again = run_batch(runs, tmp_path / "ray", jobs=2, executor="ray")
+        assert all(o.reused for o in again)
+    finally:
+        ray.shutdown()
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def test_batch_on_a_ray_head_node_through_the_cli(tiny, tmp_path):
+    """`ray start --head` on 127.0.0.1, `evsumo batch --ray-address 127.0.0.1:PORT`, then stop.
+
+    The head runs with ``--block`` in its own process group, so it is stopped by its id: SIGTERM
+    to ``ray start`` (which ends the processes it started), then SIGKILL to what is left of the
+    group. ``ray stop`` would also end every other Ray instance of the machine.
+    """
+    grid = _grid(tiny.parent, '[batch]\nbase = "tiny.toml"\nseeds = [1, 2]\n')
+    port = _free_port()
+    temp = tempfile.mkdtemp(prefix="evsumo-ray-")
+    log = tmp_path / "ray-start.log"
+    ray_cli = Path(sys.executable).with_name("ray")
+    with log.open("w") as out:
+        head = subprocess.Popen(
+            [str(ray_cli), "start", "--head", "--block", "--node-ip-address=127.0.0.1",
+             f"--port={port}", f"--ray-client-server-port={_free_port()}", "--num-cpus=1",
+             "--include-dashboard=false", "--object-store-memory=80000000",
+             "--disable-usage-stats", f"--temp-dir={temp}"],
+            stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while "Ray runtime started" not in log.read_text():
+            assert head.poll() is None, f"ray start ended:\n{log.read_text()}"
+            assert time.monotonic() < deadline, f"ray start took over 60 s:\n{log.read_text()}"
+            time.sleep(0.2)
+        assert "Local node IP: 127.0.0.1" in log.read_text()
+        out = tmp_path / "out"
+        done = subprocess.run(
+            [sys.executable, "-m", "evsumo", "batch", str(grid), "--executor", "ray",
+             "--ray-address", f"127.0.0.1:{port}", "--out", str(out)],
+            capture_output=True, text=True, timeout=180, stdin=subprocess.DEVNULL)
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert "(ray, cluster at a time)" in done.stderr and done.stderr.count("  ok  ") == 2
+        runs = pd.read_csv(out / "runs.csv")
+        assert list(runs["status"]) == ["ok", "ok"] and (runs["requests"] > 0).all()
+    finally:
+        head.terminate()
+        try:
+            head.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            head.kill()
+            head.wait(timeout=10)
+        time.sleep(0.5)
+        try:
+            os.killpg(head.pid, signal.SIGKILL)  # anything of the head's group still running
+        except ProcessLookupError:
+            pass
+        shutil.rmtree(temp, ignore_errors=True)
+    assert "Ray runtime started" in log.read_text()
 
 
 # --- summary ----------------------------------------------------------------------------------

@@ -52,8 +52,8 @@ class RunSpec:
     def fingerprint(self) -> dict:
         """What makes the run what it is; a finished run with another fingerprint is rerun.
 
-        The scenario file's path and content hash and the overrides; files the scenario reads
-        (trips, networks) are not hashed.
+        The scenario file's path and content hash and the overrides; the files the scenario
+        reads (trips, networks) are hashed by :mod:`evsumo.batch.inputs`.
         """
         digest = hashlib.sha256(self.scenario.read_bytes()).hexdigest()[:16]
         return {"scenario": str(self.scenario.resolve()), "sha256": digest,

@@ -3,11 +3,13 @@
 Each run is one task with ``num_cpus=1`` in a fresh worker process (``max_calls=1``: libsumo holds
 one simulation per process). The worker writes the run folder itself, so on a cluster the batch
 folder must be on storage every node sees (a shared filesystem); the outcome (status, KPIs) comes
-back to the driver, which writes the summary.
+back to the driver, which writes the summary. Ray's usage statistics (sent to the Ray project
+over the internet) are off unless ``RAY_USAGE_STATS_ENABLED`` says otherwise.
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 from evsumo.batch.runner import Report, Task, died, execute
@@ -15,6 +17,7 @@ from evsumo.errors import EvsumoError
 
 
 def _ray():
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     try:
         import ray
     except ImportError:
@@ -28,7 +31,8 @@ def run_ray(tasks: list[Task], jobs: int | None, report: Report,
     """Run ``tasks`` as Ray tasks, at most ``jobs`` at a time (None: as the cluster allows).
 
     ``address``: None starts a local Ray instance; ``auto`` joins the one running on this node;
-    ``ray://HOST:10001`` connects to a cluster's head through Ray Client.
+    ``HOST:PORT`` joins the cluster whose head listens there (``ray start --head --port``), from a
+    machine of that cluster; ``ray://HOST:10001`` connects to a cluster's head through Ray Client.
     """
     ray = _ray()
     started_here = not ray.is_initialized()

@@ -6,8 +6,9 @@ simulation per process, and a crash inside SUMO (a segfault) ends only that run'
 is then recorded as a failed run while the others go on.
 
 A run folder is *finished* when it holds ``kpis.json`` with ``partial: false`` and a ``done``
-marker whose fingerprint (scenario file and overrides) matches the run; anything else — no folder,
-a killed run's partial folder, an ``error.txt`` — is run again.
+marker whose fingerprint matches the run: the scenario file and overrides, and the content of
+every file the run reads (:mod:`evsumo.batch.inputs`). Anything else — no folder, a killed run's
+partial folder, an ``error.txt``, an input edited since — is run again.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
 
+from evsumo.batch.inputs import HashCache, input_hashes
 from evsumo.batch.plan import RunSpec
 from evsumo.errors import EvsumoError
 
@@ -47,14 +49,30 @@ Task = tuple[RunSpec, Path]
 Report = Callable[[RunOutcome], None]
 
 
-def finished(spec: RunSpec, run_dir: Path) -> RunOutcome | None:
-    """The outcome of an earlier, complete run of ``spec`` in ``run_dir``, else None."""
+def current_inputs(spec: RunSpec, cache: HashCache | None = None) -> dict | None:
+    """The content hashes of the files ``spec``'s run reads now; None if its scenario is bad."""
+    from evsumo.scenario import load_scenario
+
+    try:
+        return input_hashes(load_scenario(spec.scenario, spec.overrides), cache)
+    except EvsumoError:
+        return None
+
+
+def finished(spec: RunSpec, run_dir: Path, cache: HashCache | None = None) -> RunOutcome | None:
+    """The outcome of an earlier, complete run of ``spec`` in ``run_dir``, else None.
+
+    ``cache`` keeps file hashes across the calls of one batch (inputs shared by many runs).
+    """
     try:
         marker = json.loads((run_dir / DONE).read_text())
         kpis = json.loads((run_dir / "kpis.json").read_text())
     except (OSError, ValueError):
         return None
     if kpis.get("partial", True) or marker.get("spec") != spec.fingerprint():
+        return None
+    inputs = current_inputs(spec, cache)
+    if inputs is None or marker.get("inputs") != inputs:
         return None
     return RunOutcome(spec.name, "ok", float(marker.get("wall_s", kpis.get("wall_s", 0.0))),
                       kpis, seed=marker.get("seed"), reused=True)
@@ -79,14 +97,18 @@ def execute(spec: RunSpec, run_dir: Path) -> RunOutcome:
     try:
         scenario = load_scenario(spec.scenario, spec.overrides)
         seed = scenario.seed
+        inputs = input_hashes(scenario)  # before the run: an edit while it runs reruns it
         result = run_scenario(scenario, out=run_dir, progress=False, overwrite=True)
+        made = input_hashes(scenario)  # files the run itself wrote (a network built, a download)
+        inputs = {key: made[key] if value["sha256"] is None else value
+                  for key, value in inputs.items()}
     except Exception as exc:
         (run_dir / ERROR).write_text(traceback.format_exc())
         return RunOutcome(spec.name, "failed", time.perf_counter() - started, error=_failure(exc),
                           seed=seed)
     wall = time.perf_counter() - started
-    (run_dir / DONE).write_text(json.dumps({"spec": spec.fingerprint(), "seed": seed,
-                                            "wall_s": wall}, indent=2) + "\n")
+    (run_dir / DONE).write_text(json.dumps({"spec": spec.fingerprint(), "inputs": inputs,
+                                            "seed": seed, "wall_s": wall}, indent=2) + "\n")
     return RunOutcome(spec.name, "ok", wall, result.kpis, seed=seed)
 
 
@@ -97,7 +119,10 @@ def died(spec: RunSpec, run_dir: Path, wall_s: float, why: str) -> RunOutcome:
     return RunOutcome(spec.name, "failed", wall_s, error=why)
 
 
-def _child(spec: RunSpec, run_dir: Path, conn) -> None:
+def _child(spec: RunSpec, run_dir: Path, conn, environ: dict[str, str]) -> None:
+    # the forkserver's environment is that of the first batch; a run sees the caller's of now
+    os.environ.clear()
+    os.environ.update(environ)
     conn.send(execute(spec, run_dir))
     conn.close()
 
@@ -124,7 +149,7 @@ def run_local(tasks: list[Task], jobs: int, report: Report) -> None:
             while queue and len(running) < jobs:
                 spec, run_dir = queue.pop()
                 recv, send = ctx.Pipe(duplex=False)
-                proc = ctx.Process(target=_child, args=(spec, run_dir, send),
+                proc = ctx.Process(target=_child, args=(spec, run_dir, send, dict(os.environ)),
                                    name=f"evsumo-batch {spec.name}")
                 proc.start()
                 send.close()
@@ -173,8 +198,9 @@ def run_batch(runs: list[RunSpec], out_dir: Path, jobs: int | None = 1, executor
             progress(line + (f": {outcome.error}" if outcome.error else ""))
 
     todo: list[Task] = []
+    hashes: HashCache = {}
     for spec in runs:
-        earlier = finished(spec, out_dir / spec.name)
+        earlier = finished(spec, out_dir / spec.name, hashes)
         if earlier is not None:
             report(earlier)
         else:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -337,6 +338,21 @@ def _same_kpis(a: list[RunOutcome], b: list[RunOutcome]) -> bool:
     return [strip(o) for o in a] == [strip(o) for o in b]
 
 
+@contextlib.contextmanager
+def _time_limit(seconds: float):
+    """Raise TimeoutError in this (main) thread after ``seconds``: bounds in-process Ray calls."""
+    def expire(signum, frame):
+        raise TimeoutError(f"over {seconds:g} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
 def test_ray_executor_on_a_local_instance(tiny, tmp_path):
     import ray
 
@@ -344,10 +360,11 @@ def test_ray_executor_on_a_local_instance(tiny, tmp_path):
     runs = plan_batch([grid])
     local = run_batch(runs, tmp_path / "local", jobs=2)
     temp = tempfile.mkdtemp(prefix="evsumo-ray-")  # short: Ray's socket paths have a length cap
-    ray.init(num_cpus=2, object_store_memory=80 * 2**20, include_dashboard=False,
-             log_to_driver=False, _temp_dir=temp)
     try:
-        outcomes = run_batch(runs, tmp_path / "ray", jobs=2, executor="ray")
+        with _time_limit(120):
+            ray.init(num_cpus=2, object_store_memory=80 * 2**20, include_dashboard=False,
+                     log_to_driver=False, _temp_dir=temp)
+            outcomes = run_batch(runs, tmp_path / "ray", jobs=2, executor="ray")
         assert [o.status for o in outcomes] == ["ok", "ok"], [o.error for o in outcomes]
         assert not any(o.reused for o in outcomes)
         assert _same_kpis(outcomes, local)  # a run's results do not depend on the executor
@@ -407,7 +424,8 @@ def test_batch_on_a_ray_head_node_through_the_cli(tiny, tmp_path):
         except ProcessLookupError:
             pass
         shutil.rmtree(temp, ignore_errors=True)
-    assert "Ray runtime started" in log.read_text()
+    with socket.socket() as probe:  # the head is gone: nothing listens on its port any more
+        assert probe.connect_ex(("127.0.0.1", port)) != 0
 
 
 # --- summary ----------------------------------------------------------------------------------

@@ -250,6 +250,7 @@ def test_a_run_whose_input_files_changed_is_rerun(tiny, tmp_path, capsys):
     assert (third["requests"] == second["requests"]).all()
 
 
+@pytest.mark.data
 def test_run_inputs_follow_the_scenario(tmp_path, monkeypatch, data_dir):
     from evsumo.batch.inputs import input_hashes, run_inputs
     from evsumo.scenario import load_scenario

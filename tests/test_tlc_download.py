@@ -222,3 +222,21 @@ def test_scenario_tlc_month_downloads_once_then_runs_offline(data_dir, server, c
     err = capsys.readouterr().err
     assert "demand.tlc_month 'yellow:2024-06' is not in the cache" in err
     assert "evsumo data tlc --download yellow 2024-06" in err and "(offline?)" in err
+
+
+@pytest.mark.data
+def test_a_batch_run_that_downloads_its_month_is_reused_next_time(data_dir, server, cache,
+                                                                  tmp_path, monkeypatch, capsys):
+    scenario = tmp_path / "month.toml"
+    scenario.write_text(SCENARIO)
+    monkeypatch.setenv(BASE_URL_ENV, server.url)
+    argv = ["batch", str(scenario), "--jobs", "1", "--out", str(tmp_path / "out")]
+    assert main(argv) == 0
+    assert "] month  ok  " in capsys.readouterr().err
+    marker = json.loads((tmp_path / "out" / "month" / "done").read_text())
+    assert marker["inputs"]["demand.tlc_month"] == {  # absent before the run, hashed after it
+        "path": str(cache / "yellow_tripdata_2024-05.parquet"),
+        "sha256": hashlib.sha256(SAMPLE).hexdigest()}
+    assert main(argv) == 0
+    assert "] month  done earlier  " in capsys.readouterr().err
+    assert len(server.requests) == 1

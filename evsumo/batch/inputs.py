@@ -99,3 +99,10 @@ def input_hashes(scenario: Scenario, cache: HashCache | None = None) -> dict[str
     """``{key: {"path", "sha256"}}`` for :func:`run_inputs` (``sha256`` None: absent)."""
     return {key: {"path": str(path.resolve()), "sha256": file_sha256(path, cache)}
             for key, path in run_inputs(scenario).items()}
+
+
+def with_created(hashes: dict[str, dict]) -> dict[str, dict]:
+    """``hashes`` with the inputs that were absent and exist now (the run made them) hashed."""
+    return {key: value if value["sha256"] is not None else
+            {**value, "sha256": file_sha256(Path(value["path"]))}
+            for key, value in hashes.items()}

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
 
-from evsumo.batch.inputs import HashCache, input_hashes
+from evsumo.batch.inputs import HashCache, input_hashes, with_created
 from evsumo.batch.plan import RunSpec
 from evsumo.errors import EvsumoError
 
@@ -99,9 +99,7 @@ def execute(spec: RunSpec, run_dir: Path) -> RunOutcome:
         seed = scenario.seed
         inputs = input_hashes(scenario)  # before the run: an edit while it runs reruns it
         result = run_scenario(scenario, out=run_dir, progress=False, overwrite=True)
-        made = input_hashes(scenario)  # files the run itself wrote (a network built, a download)
-        inputs = {key: made[key] if value["sha256"] is None else value
-                  for key, value in inputs.items()}
+        inputs = with_created(inputs)  # files the run itself wrote (a network built, a download)
     except Exception as exc:
         (run_dir / ERROR).write_text(traceback.format_exc())
         return RunOutcome(spec.name, "failed", time.perf_counter() - started, error=_failure(exc),

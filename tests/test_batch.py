@@ -376,6 +376,17 @@ def test_ray_executor_on_a_local_instance(tiny, tmp_path):
         shutil.rmtree(temp, ignore_errors=True)
 
 
+def _ray_logs(temp: Path) -> str:
+    """The last lines of the Ray session's raylet and error logs, for a failure message."""
+    parts = []
+    for path in sorted(temp.glob("session_*/logs/*")):
+        if path.is_file() and (path.name.startswith("raylet") or path.suffix == ".err"):
+            tail = path.read_text(errors="replace").splitlines()[-15:]
+            if tail:
+                parts.append(f"--- {path.name}\n" + "\n".join(tail))
+    return "\n".join(parts)
+
+
 def test_batch_on_a_ray_head_node_through_the_cli(tiny, tmp_path):
     """`ray start --head` on 127.0.0.1, `evsumo batch --ray-address 127.0.0.1:PORT`, then stop.
 
@@ -404,11 +415,15 @@ def test_batch_on_a_ray_head_node_through_the_cli(tiny, tmp_path):
             time.sleep(0.2)
         assert "Local node IP: 127.0.0.1" in log.read_text()
         out = tmp_path / "out"
-        done = subprocess.run(
-            [sys.executable, "-m", "evsumo", "batch", str(grid), "--executor", "ray",
-             "--ray-address", f"127.0.0.1:{port}", "--out", str(out)],
-            capture_output=True, text=True, timeout=180, stdin=subprocess.DEVNULL)
-        assert done.returncode == 0, done.stderr[-3000:]
+        try:
+            done = subprocess.run(
+                [sys.executable, "-m", "evsumo", "batch", str(grid), "--executor", "ray",
+                 "--ray-address", f"127.0.0.1:{port}", "--out", str(out)],
+                capture_output=True, text=True, timeout=180, stdin=subprocess.DEVNULL)
+        except subprocess.TimeoutExpired as exc:
+            pytest.fail(f"evsumo batch on Ray took over 180 s; its stderr:\n{exc.stderr}\n"
+                        f"ray start:\n{log.read_text()}\n{_ray_logs(Path(temp))}")
+        assert done.returncode == 0, done.stderr[-3000:] + _ray_logs(Path(temp))
         assert "(ray, cluster at a time)" in done.stderr and done.stderr.count("  ok  ") == 2
         runs = pd.read_csv(out / "runs.csv")
         assert list(runs["status"]) == ["ok", "ok"] and (runs["requests"] > 0).all()

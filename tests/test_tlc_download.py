@@ -56,7 +56,7 @@ class TlcServer:
         server = self
 
         class Handler(http.server.BaseHTTPRequestHandler):
-            def do_GET(self):  # noqa: N802 - http.server's name
+            def do_GET(self):
                 server.requests.append(self.path)
                 how, body = server.routes.get(self.path, ("404", b""))
                 if how == "404":

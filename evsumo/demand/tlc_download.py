@@ -89,21 +89,19 @@ def verified(path: Path) -> bool:
     return path.is_file() and _sha256(path) == recorded
 
 
-def _check_parquet(path: Path, url: str) -> int:
-    """Rows of the downloaded file; EvsumoError unless it is a Parquet file of TLC trips."""
+def _check_parquet(path: Path, url: str) -> None:
+    """EvsumoError unless the downloaded file is a Parquet file (footer, schema) of TLC trips."""
     try:
-        meta = pq.read_metadata(path)
         names = pq.read_schema(path).names
     except (OSError, pa.ArrowException) as exc:
         raise EvsumoError(f"{url}: the download is not a readable Parquet file ({exc})") from None
     check_columns(Path(url.rsplit("/", 1)[-1]), names)
-    return meta.num_rows
 
 
-def _fetch(url: str, part: Path, progress: bool) -> tuple[int, str]:
-    """Stream ``url`` into ``part``; return (bytes, sha256). EvsumoError on any failure."""
+def _fetch(url: str, part: Path, progress: bool) -> str:
+    """Stream ``url`` into ``part``; return its SHA-256. EvsumoError on any failure."""
     try:
-        response = urllib.request.urlopen(url, timeout=TIMEOUT_S)  # noqa: S310 - http(s) only
+        response = urllib.request.urlopen(url, timeout=TIMEOUT_S)
     except urllib.error.HTTPError as exc:
         hint = (" (the TLC publishes a month about two months after it ends; check the kind "
                 "and month)" if exc.code == 404 else "")
@@ -132,7 +130,7 @@ def _fetch(url: str, part: Path, progress: bool) -> tuple[int, str]:
     if expected is not None and size != expected:
         raise EvsumoError(f"download of {url} broke off: got {size:,} of {expected:,} bytes "
                           "(Content-Length)")
-    return size, digest.hexdigest()
+    return digest.hexdigest()
 
 
 def download_month(kind: str, month: str, *, base_url: str | None = None,
@@ -156,7 +154,7 @@ def download_month(kind: str, month: str, *, base_url: str | None = None,
     os.close(handle)
     part = Path(name)
     try:
-        _, sha = _fetch(url, part, progress)
+        sha = _fetch(url, part, progress)
         _check_parquet(part, url)
         _sha256_file(target).unlink(missing_ok=True)
         os.replace(part, target)

@@ -13,6 +13,7 @@ import pytest
 from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
 from evsumo.engine.run import RUN_FILES, run_scenario
 from evsumo.errors import EvsumoError
+from evsumo.output.kpis import format_table
 from evsumo.network.build import grid_network
 from evsumo.scenario import scenario_from_dict
 from evsumo.travel.sumo import SumoTravel
@@ -135,8 +136,14 @@ def test_pickups_off_the_network_are_counted_and_dropped(grid, tmp_path):
     trips.to_csv(path, index=False)
     result = run_scenario(_scenario(grid, **{"demand.source": "file", "demand.file": str(path)}),
                           out=tmp_path / "run")
-    assert result.kpis["trips_dropped_off_network"] == 3
-    assert result.kpis["requests"] == n - 3
+    k = result.kpis
+    assert k["trips_dropped_off_network"] == 3
+    assert k["requests"] == n - 3 and k["requests_in_demand"] == n
+    assert k["service_level"] == pytest.approx(100.0 * k["completed"] / n)
+    assert k["service_level_on_network"] == pytest.approx(100.0 * k["completed"] / (n - 3))
+    table = format_table(k)
+    assert "Requests in the demand" in table and "Requests dropped off the network" in table
+    assert "Service level on the network" in table
 
 
 def test_sumo_failure_mid_run_is_a_clean_error_with_results_kept(grid, tmp_path, monkeypatch):
@@ -161,3 +168,29 @@ def test_sumo_failure_mid_run_is_a_clean_error_with_results_kept(grid, tmp_path,
     kpis = json.loads((out / "kpis.json").read_text())
     assert kpis["partial"] is True and kpis["completed"] > 0
     assert (out / "events.parquet").exists()
+
+
+def test_cars_sumo_removes_inside_a_step_fail_their_legs_quietly(grid, tmp_path, capfd):
+    """micro with --time-to-teleport.remove: SUMO removes every car that waits 2 s (at a red
+    light, behind a turning car) inside simulationStep and lists it as arrived."""
+    args = ["--time-to-teleport", "2", "--time-to-teleport.remove", "true"]
+    scn = _scenario(grid, **{"duration_h": 0.5, "sumo.mode": "micro", "sumo.step_s": 1.0,
+                             "sumo.extra_args": args})
+    result = run_scenario(scn, out=tmp_path / "run")
+    k = result.kpis
+    legs = pd.read_parquet(result.run_dir / "legs.parquet")
+    trips = pd.read_parquet(result.run_dir / "trips.parquet")
+    assert k["removed_vehicles"] > 0
+    assert k["failed_legs_removed"] == k["removed_vehicles"] == (legs.outcome == "removed").sum()
+    lost = trips.reason.isin(["pickup_removed", "trip_removed"])
+    assert lost.sum() > 0 and (trips.outcome[lost] == "FAILED").all()
+    assert k["failed"] == lost.sum() and k["completed"] == (trips.outcome == "COMPLETED").sum()
+    # SUMO's warnings (one per removal) are in the run's log, not on the terminal
+    log = (result.run_dir / "sumo_log.txt").read_text().splitlines()
+    warned = [line for line in log if line.startswith("Warning:")]
+    assert k["sumo_warnings"] == len(warned) >= k["removed_vehicles"]
+    err = capfd.readouterr().err.splitlines()
+    assert not [line for line in err if "Warning" in line]
+    assert [line for line in err if "SUMO" in line] == [
+        f"note: SUMO gave {len(warned):,} warnings (teleports, ...); they are in "
+        f"{result.run_dir / 'sumo_log.txt'}"]

@@ -212,3 +212,76 @@ def test_outputs_pass_through(grid, harness, tmp_path):
     _fleet_run(h, cars=3, legs=1)
     h.travel.close()
     assert "<tripinfo " in (tmp_path / "run0" / "sumo_tripinfo.xml").read_text()
+
+
+def _block(edge: str, pos: float) -> None:
+    """A non-fleet car stopped for good at ``pos`` on ``edge`` (one lane: nothing passes)."""
+    import libsumo
+
+    libsumo.route.add("blocker", [edge])
+    libsumo.vehicle.add("blocker", "blocker", depart="now", departPos=str(pos - 5.0))
+    libsumo.vehicle.setStop("blocker", edge, pos=pos, duration=1e6)
+
+
+def test_car_removed_by_sumo_inside_a_step_is_a_failed_leg(grid, harness):
+    # micro, a jam SUMO clears by removing the waiting car inside simulationStep: SUMO lists
+    # it among the arrived vehicles, and it must not be logged as an arrival
+    h = harness(grid, mode="micro", step_s=1.0, seed=1,
+                extra_args=("--time-to-teleport", "2", "--time-to-teleport.remove", "true"))
+    a, b = h.point("A0A1", 10.0), h.point("A4A5", 150.0)
+    _block("A2A3", 100.0)
+    h.travel.place(0, *a)
+    leg = h.travel.drive(0, "trip", a, b)
+    h.env.run(until=600)
+    r = leg.done.value
+    assert r.failed == "removed"
+    edge, pos = h.travel.road_position(0)
+    assert edge in ("A1A2", "A2A3") and (r.lat, r.lon) != b  # where it waited, not the target
+    roads = h.travel.roads
+    behind_blocker = sum(roads.edge_length[roads.edge_index(e)] for e in ("A0A1", "A1A2")) + 100
+    assert 100.0 < r.distance_mi * 1609.344 < behind_blocker
+    stats = h.travel.stats()
+    assert stats["removed_vehicles"] == 1 and stats["sumo_legs"] == 1
+    import libsumo
+
+    libsumo.vehicle.remove("blocker")
+    again = h.travel.drive(0, "trip", (r.lat, r.lon), h.point("B2C2", 20.0))  # still usable
+    h.env.run(until=1200)
+    assert again.done.value.failed is None
+
+
+def test_car_removed_by_a_step_listener_is_a_failed_leg(grid, harness):
+    import libsumo
+
+    class RemoveAt(libsumo.StepListener):
+        def __init__(self, vid: str, t: float):
+            super().__init__()
+            self.vid, self.t = vid, t
+
+        def step(self, t=0):
+            if libsumo.simulation.getTime() == self.t:
+                libsumo.vehicle.remove(self.vid)  # inside simulationStep, after SUMO's step
+            return True
+
+    h = harness(grid, seed=1)  # meso, 5 s steps
+    a, b = h.point("A0A1", 10.0), h.point("E4E5", 150.0)
+    h.travel.place(0, *a)
+    leg = h.travel.drive(0, "pickup", a, b)
+    listener = libsumo.addStepListener(RemoveAt(leg.extra["vid"], 40.0))
+    try:
+        h.env.run(until=600)
+    finally:
+        libsumo.removeStepListener(listener)
+    r = leg.done.value
+    assert r.failed == "removed" and r.duration_s == 40.0
+    assert h.travel.stats()["removed_vehicles"] == 1
+    assert 0 < r.distance_mi * 1609.344 < 40 * 14
+
+
+def test_arrivals_are_not_taken_for_removals(grid, harness):
+    for mode, step in (("micro", 1.0), ("meso", 5.0)):
+        h = harness(grid, mode=mode, step_s=step, seed=2)
+        out = _fleet_run(h, cars=10, legs=3, seed=2)
+        assert len(out) == 30 and all(f is None for *_, f in out)
+        assert h.travel.stats()["removed_vehicles"] == 0
+        h.travel.close()

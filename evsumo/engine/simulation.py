@@ -133,6 +133,8 @@ class Simulation:
         outcome = result.failed or outcome
         if result.failed:
             self.counters["failed_legs"] += 1
+            by_reason = f"failed_legs_{result.failed}"
+            self.counters[by_reason] = self.counters.get(by_reason, 0) + 1
         self.rec.legs.append((car, trip, charger, leg.kind, leg.start_s, self.env.now,
                               result.distance_mi, leg.estimate_mi, leg.estimate_s, outcome))
 

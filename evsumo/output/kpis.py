@@ -19,14 +19,18 @@ TABLE = [
     ("trips_to_charger_per_car_per_hour", "Trips to charger per car per hour", ""),
     ("avg_soc", "Average SoC over time over cars", ""),
     ("service_level", "Service level", "%"),
+    ("service_level_on_network", "Service level on the network", "%"),
     ("workload_served", "Workload served", "%"),
     ("p50_pickup_time_min", "Pickup time p50", "min"),
     ("p90_pickup_time_min", "Pickup time p90", "min"),
     ("avg_queue_wait_min", "Charger queue wait, mean", "min"),
     ("p90_queue_wait_min", "Charger queue wait p90", "min"),
-    ("requests", "Requests", ""),
+    ("requests_in_demand", "Requests in the demand", ""),
+    ("trips_dropped_off_network", "Requests dropped off the network", ""),
+    ("requests", "Requests simulated", ""),
     ("completed", "Trips completed", ""),
-    ("reneged", "Requests dropped", ""),
+    ("reneged", "Requests reneged (no car)", ""),
+    ("failed", "Trips failed (travel model)", ""),
     ("fleet_size", "Fleet size", ""),
     ("chargers", "Chargers (stations)", ""),
 ]
@@ -45,8 +49,9 @@ def _pct(x, q) -> float:
 
 def compute_kpis(trips: pd.DataFrame, legs: pd.DataFrame, sessions: pd.DataFrame,
                  samples: pd.DataFrame, fleet_size: int, n_chargers: int,
-                 duration_h: float) -> dict:
-    """Every KPI of the run as a flat dict of numbers."""
+                 duration_h: float, off_network: int = 0) -> dict:
+    """Every KPI of the run as a flat dict of numbers; ``off_network``: requests of the
+    demand dropped before the run (an end off the road network), not in ``trips``."""
     state = trips["state"].to_numpy()
     done = state == TripState.COMPLETED
     pickup_min = trips["pickup_s"].to_numpy()[done] / 60.0
@@ -62,12 +67,14 @@ def compute_kpis(trips: pd.DataFrame, legs: pd.DataFrame, sessions: pd.DataFrame
         "avg_time_to_charger_min": _mean((arrived["end_s"] - arrived["start_s"]) / 60.0),
         "trips_to_charger_per_car_per_hour": len(to_charger) / (fleet_size * duration_h),
         "avg_soc": _mean(samples["avg_soc"]),
-        "service_level": float(done.mean()) * 100.0,
+        "service_level": float(done.sum() / (len(trips) + off_network)) * 100.0,
+        "service_level_on_network": float(done.mean()) * 100.0,
         "workload_served": float(requested_mi[done].sum() / requested_mi.sum()) * 100.0,
         "p50_pickup_time_min": _pct(pickup_min, 50),
         "p90_pickup_time_min": _pct(pickup_min, 90),
         "avg_queue_wait_min": _mean(wait_min),
         "p90_queue_wait_min": _pct(wait_min, 90),
+        "requests_in_demand": int(len(trips) + off_network),
         "requests": int(len(trips)),
         "completed": int(done.sum()),
         "reneged": int((state == TripState.RENEGED).sum()),

@@ -53,7 +53,7 @@ def write_results(run_dir: Path, sim, scenario, trips: pd.DataFrame, wall_s: flo
         pd.DataFrame(trajectory, columns=["time_s", "d"]).to_csv(run_dir / "d_trajectory.csv",
                                                                  index=False)
     kpis = compute_kpis(table, legs, sessions, samples, sim.fleet.size, sim.chargers.size,
-                        scenario.duration_h)
+                        scenario.duration_h, sim.counters.get("trips_dropped_off_network", 0))
     kpis.update(sim.counters)
     kpis.update(sim.travel.stats())
     kpis.update({

@@ -6,9 +6,11 @@ queued and charging cars are held by this model at their road positions (edge, p
 car id. A SimPy process steps SUMO on the step grid while fleet (or background) vehicles drive
 and pauses otherwise; an arrival found after a step fires the ``leg.done`` event the car
 process waits on. Distances come from the driven route (meso's ``getDistance`` counts each edge
-twice, see DESIGN), durations from the SimPy/SUMO clock. Teleports, vanished vehicles,
-unroutable legs and SUMO errors are counted and turned into failed :class:`LegResult` s —
-never a hang, never a crash of the run.
+twice, see DESIGN), durations from the SimPy/SUMO clock. A vehicle SUMO removes inside a step
+is listed as arrived too: :mod:`~evsumo.travel.sumo_arrivals` tells the two apart. Removed,
+colliding and vanished vehicles, unroutable legs and SUMO errors are counted and turned into
+failed :class:`LegResult` s — never a hang, never a crash of the run. SUMO's warnings go to
+``sumo_log.txt`` in the run folder, not to the terminal.
 """
 
 from __future__ import annotations
@@ -19,9 +21,11 @@ import io
 import math
 import os
 import shutil
+import sys
 import tempfile
 import time
 import warnings
+import weakref
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -32,7 +36,9 @@ from evsumo.errors import EvsumoError
 from evsumo.network.build import resolve_net, sumo_binary
 from evsumo.network.snap import RoadIndex, SnapReport
 from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
+from evsumo.travel.sumo_arrivals import ArrivalCheck, Seen
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
+from evsumo.travel.sumo_options import check_extra_args, in_run_folder, option_names, option_value
 from evsumo.travel.sumo_speed import HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
 
@@ -47,6 +53,7 @@ OUTPUTS = {
     "statistics": ("--statistic-output", "sumo_statistics.xml"),
 }
 _EDGEDATA_FILE = "sumo_edgedata.xml"
+LOG_FILE = "sumo_log.txt"
 _MIN_LEG_M = 1.0  # same-edge legs shorter than this complete at once, without SUMO
 
 
@@ -80,6 +87,7 @@ class SumoTravel(TravelModel):
         if gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             raise EvsumoError("sumo.gui needs a display, but DISPLAY is not set; "
                               "run headless (gui = false) or from a desktop session")
+        check_extra_args(extra_args)
         import sumolib
 
         self.net_file = Path(net_file)
@@ -95,6 +103,7 @@ class SumoTravel(TravelModel):
         self.roads = RoadIndex(net)
         self._successors = {e.getID(): tuple(t.getID() for t in e.getOutgoing())
                             for e in net.getEdges() if e.getFunction() == ""}
+        self._speed = {e.getID(): e.getSpeed() for e in net.getEdges() if e.getFunction() == ""}
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
         self._driving: dict[str, Leg] = {}  # SUMO vehicle id -> leg
@@ -102,7 +111,8 @@ class SumoTravel(TravelModel):
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
         self._trip_mph: dict[int, list[float]] = {}  # hour -> speeds of trip legs
         self._counters = {"sumo_legs": 0, "sumo_steps": 0, "sumo_teleports": 0,
-                          "sumo_fleet_teleports": 0, "unroutable_legs": 0,
+                          "sumo_fleet_teleports": 0, "sumo_fleet_collisions": 0,
+                          "removed_vehicles": 0, "unroutable_legs": 0,
                           "vanished_vehicles": 0, "sumo_errors": 0, "far_points": 0}
         self._wall = {"sumo_step_s_wall": 0.0, "routing_s_wall": 0.0}
         self._legs = 0
@@ -114,6 +124,9 @@ class SumoTravel(TravelModel):
         self._wake: simpy.Event | None = None
         self._run_dir: Path | None = None
         self._work_dir: Path | None = None
+        self._log: Path | None = None
+        self._warnings: int | None = None  # counted once SUMO has closed its log
+        self._check: ArrivalCheck | None = None
         self._begin = self._sumo_t = 0.0
 
     @classmethod
@@ -157,7 +170,10 @@ class SumoTravel(TravelModel):
             "--seed": str(self.seed),
             "--no-step-log": "true",
             "--ignore-route-errors": "true",
-            "--log": str(out_dir / "sumo_log.txt"),
+            # warnings (and errors) to the log file only; errors still reach the terminal
+            "--no-warnings": "true",
+            "--message-log": str(out_dir / LOG_FILE),
+            "--error-log": str(out_dir / LOG_FILE),
             "--additional-files": str(self._edgedata_additional(out_dir)),
         }
         if self.mode == "meso":
@@ -168,12 +184,12 @@ class SumoTravel(TravelModel):
             ours[option] = str(out_dir / filename)
         if self.gui:
             ours["--start"] = ours["--quit-on-end"] = "true"
-        given = {a.split("=")[0] for a in self.extra_args if a.startswith("-")}
+        given = option_names(self.extra_args)
         args = [sumo_binary("sumo-gui" if self.gui else "sumo")]
         for option, value in ours.items():
             if option not in given:
                 args += [option, value]
-        return args + self.background.sumo_args() + list(self.extra_args)
+        return args + self.background.sumo_args() + in_run_folder(self.extra_args, out_dir)
 
     def _edgedata_additional(self, out_dir: Path) -> Path:
         path = self._work_dir / "evsumo_edgedata.add.xml"
@@ -187,6 +203,8 @@ class SumoTravel(TravelModel):
         self.env = env
         self._run_dir = Path(run_dir) if run_dir is not None else None
         self._work_dir = Path(tempfile.mkdtemp(prefix="evsumo-sumo-"))
+        # removed even when close() is never called (Ctrl-C): at the latest when Python exits
+        self._cleanup = weakref.finalize(self, shutil.rmtree, self._work_dir, ignore_errors=True)
         out_dir = self._run_dir or self._work_dir
         out_dir.mkdir(parents=True, exist_ok=True)
         self._begin = self._sumo_t = math.floor(env.now / self.step_s) * self.step_s
@@ -197,14 +215,20 @@ class SumoTravel(TravelModel):
         else:
             sumo = _import_libsumo()
             self._errors = (sumo.TraCIException, sumo.FatalTraCIError)
+        args = self.sumo_args(out_dir)
+        log = option_value(args, "--error-log")
+        self._log = Path(log) if log else None
         try:
-            sumo.start(self.sumo_args(out_dir))
+            sumo.start(args)
         except Exception as exc:  # libsumo raises its own types, traci may raise OSError too
+            self._cleanup()
             raise EvsumoError(f"SUMO did not start on {self.net_file}: {exc}; "
-                              f"see {out_dir / 'sumo_log.txt'}") from exc
+                              f"see {out_dir / LOG_FILE}") from exc
         self._sumo = sumo
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", FLEET_TYPE)
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", BACKGROUND_TYPE)
+        self._check = ArrivalCheck(self.mode == "micro", self.step_s, self._length,
+                                   self._speed.__getitem__, sumo.vehicletype.getAccel(FLEET_TYPE))
         self.speed_factor.apply(sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
         self.background.bind(self.roads.edge_ids, self.roads.edge_length)
         env.process(self._stepper())
@@ -217,10 +241,14 @@ class SumoTravel(TravelModel):
         if self._sumo is not None:
             with contextlib.suppress(*self._errors):
                 self._sumo.close()
+            self._warnings = self._count_warnings()
+            if self._warnings:
+                print(f"note: SUMO gave {self._warnings:,} warnings (teleports, ...); they are "
+                      f"in {self._log}", file=sys.stderr)
         if self._run_dir is not None and self._sumo is not None:
             self._write_speed_by_hour(self._run_dir)
         if self._work_dir is not None:
-            shutil.rmtree(self._work_dir, ignore_errors=True)
+            self._cleanup()
 
     # ------------------------------------------------------------------ interface
 
@@ -286,6 +314,7 @@ class SumoTravel(TravelModel):
         self._counters["sumo_legs"] += 1
         leg.extra.update(vid=vid, edges=edges, teleports=0)
         self._driving[vid] = leg
+        self._check.watch(vid, edges, o_pos, d_pos)
         if self._wake is not None and not self._wake.triggered:
             self._wake.succeed()
         return leg
@@ -315,6 +344,7 @@ class SumoTravel(TravelModel):
                 return leg.extra["result"]
             edge, pos = self._pos[leg.car]
             return LegResult(0.0, now - leg.start_s, *self.roads.latlon_at(edge, pos))
+        self._check.forget(vid)
         o_edge, o_pos = leg.extra["origin_road"]
         try:
             edge, pos, metres = self._where(vid, leg)
@@ -328,7 +358,9 @@ class SumoTravel(TravelModel):
 
     def stats(self) -> dict:
         dropped = sum(r.dropped for r in self._snap_reports)
+        warned = self._warnings if self._warnings is not None else self._count_warnings()
         return {**self._counters,
+                "sumo_warnings": warned,
                 **{k: round(v, 3) for k, v in self._wall.items()},
                 "snap_points": sum(r.points for r in self._snap_reports),
                 "snap_dropped": dropped,
@@ -374,21 +406,29 @@ class SumoTravel(TravelModel):
     def _where(self, vid: str, leg: Leg) -> tuple[str, float, float]:
         """Edge, position and metres driven of a fleet vehicle in SUMO now."""
         v = self._sumo.vehicle
-        edges = leg.extra["edges"]
-        o_edge, o_pos = leg.extra["origin_road"]
         road = v.getRoadID(vid)
         if road == "":  # added but not inserted yet
+            o_edge, o_pos = leg.extra["origin_road"]
             return o_edge, o_pos, 0.0
-        index = v.getRouteIndex(vid)
+        micro_m = v.getDistance(vid) if self.mode == "micro" else None
+        return self._on_route(leg, road, v.getLanePosition(vid), v.getRouteIndex(vid), micro_m)
+
+    def _on_route(self, leg: Leg, road: str, lane_pos: float, index: int,
+                  micro_m: float | None = None) -> tuple[str, float, float]:
+        """Edge, position and metres driven of a leg's vehicle seen at ``road``/``lane_pos``
+        with route index ``index``; ``micro_m``: micro's ``getDistance``, else from the route
+        (meso's ``getDistance`` counts completed edges twice)."""
+        edges = leg.extra["edges"]
+        o_pos = leg.extra["origin_road"][1]
         if road.startswith(":"):  # micro, crossing a junction: stand at the next edge's start
-            edge, pos = edges[min(index + 1, len(edges) - 1)], 0.0
+            index = min(index + 1, len(edges) - 1)
+            edge, pos = edges[index], 0.0
         else:
-            edge, pos = road, v.getLanePosition(vid)
-        if self.mode == "micro":
-            metres = v.getDistance(vid)
-        else:  # meso's getDistance counts completed edges twice
-            before = sum(self._length(e) for e in edges[:index])
-            metres = before + pos - o_pos
+            edge, pos = road, lane_pos
+        if micro_m is not None:
+            metres = micro_m
+        else:
+            metres = sum(self._length(e) for e in edges[:index]) + pos - o_pos
         length = self._length(edge)
         return edge, float(min(max(pos, 0.1), max(length - 0.1, 0.1))), float(metres)
 
@@ -435,27 +475,47 @@ class SumoTravel(TravelModel):
         self.speed_factor.apply(self._sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
 
     def _collect(self) -> None:
-        """After one step: fire arrivals, count teleports, detect vanished fleet vehicles."""
+        """After one step: fire arrivals; fail the legs of vehicles SUMO removed, collided or
+        lost; count teleports; then note where the fleet vehicles still driving are."""
         sim = self._sumo.simulation
         for vid in sim.getStartingTeleportIDList():
             self._counters["sumo_teleports"] += 1
             if vid in self._driving:
                 self._counters["sumo_fleet_teleports"] += 1
                 self._driving[vid].extra["teleports"] += 1
+                self._check.teleport(vid, starting=True)
+        for vid in sim.getEndingTeleportIDList():
+            self._check.teleport(vid, starting=False)
+        colliding = [v for v in sim.getCollidingVehiclesIDList() if v in self._driving]
+        self._counters["sumo_fleet_collisions"] += len(colliding)
         for vid in sim.getArrivedIDList():
             leg = self._driving.pop(vid, None)
-            if leg is not None:
+            if leg is None:
+                continue
+            if vid in colliding:
+                self._gone(vid, leg, "collision", "removed_vehicles")
+            elif self._check.reached(vid):
+                self._check.forget(vid)
                 self._arrived(leg)
+            else:
+                self._gone(vid, leg, "removed", "removed_vehicles")
         if self._driving:
             live = set(self._sumo.vehicle.getIDList())
             live.update(sim.getPendingVehicles())
             for vid in [v for v in self._driving if v not in live]:
-                leg = self._driving.pop(vid)
-                self._counters["vanished_vehicles"] += 1
-                o_edge, o_pos = leg.extra["origin_road"]
-                self._pos[leg.car] = (o_edge, o_pos)
-                self._finish(leg, LegResult(0.0, self.env.now - leg.start_s, leg.origin[0],
-                                            leg.origin[1], "vanished"))
+                self._gone(vid, self._driving.pop(vid), "vanished", "vanished_vehicles")
+        self._check.observe(self._sumo)
+
+    def _gone(self, vid: str, leg: Leg, reason: str, counter: str) -> None:
+        """Fail a leg whose vehicle left SUMO without arriving; the car stands where it was
+        last seen, having driven the route up to there."""
+        self._counters[counter] += 1
+        seen = self._check.forget(vid) or Seen(*leg.extra["origin_road"], 0, 0.0)
+        edge, pos, metres = self._on_route(leg, seen.road, seen.pos, seen.index)
+        self._pos[leg.car] = (edge, pos)
+        lat, lon = self.roads.latlon_at(edge, pos)
+        self._finish(leg, LegResult(max(metres, 0.0) / METERS_PER_MILE,
+                                    self.env.now - leg.start_s, lat, lon, reason))
 
     def _arrived(self, leg: Leg) -> None:
         edges = leg.extra["edges"]
@@ -473,6 +533,13 @@ class SumoTravel(TravelModel):
             self._trip_mph.setdefault(started, []).append(
                 metres / METERS_PER_MILE / (duration / 3600.0))
         self._finish(leg, LegResult(metres / METERS_PER_MILE, duration, leg.dest[0], leg.dest[1]))
+
+    def _count_warnings(self) -> int:
+        """SUMO warnings in its log so far (all of them once SUMO has closed it)."""
+        if self._log is None or not self._log.is_file():
+            return 0
+        with open(self._log, errors="replace") as fh:
+            return sum(line.startswith("Warning:") for line in fh)
 
     def _die(self, reason: str) -> None:
         """SUMO is unusable: stop the run with a clear error; the engine writes what it has."""

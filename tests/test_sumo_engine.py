@@ -13,8 +13,8 @@ import pytest
 from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
 from evsumo.engine.run import RUN_FILES, run_scenario
 from evsumo.errors import EvsumoError
-from evsumo.output.kpis import format_table
 from evsumo.network.build import grid_network
+from evsumo.output.kpis import format_table
 from evsumo.scenario import scenario_from_dict
 from evsumo.travel.sumo import SumoTravel
 

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import simpy
 
+import evsumo
 from evsumo.errors import EvsumoError
 from evsumo.network.build import grid_network
 from evsumo.travel.sumo import SumoTravel
@@ -285,3 +292,75 @@ def test_arrivals_are_not_taken_for_removals(grid, harness):
         assert len(out) == 30 and all(f is None for *_, f in out)
         assert h.travel.stats()["removed_vehicles"] == 0
         h.travel.close()
+
+
+@pytest.mark.parametrize("args, option", [
+    (("--tripinfo-output", "/tmp/evsumo-elsewhere.xml"), "--tripinfo-output"),
+    (("--fcd-output=../fcd.xml",), "--fcd-output"),
+    (("--log", "/tmp/evsumo-log.txt"), "--log"),
+    (("-l", "../log.txt"), "-l"),
+    (("--error-log", "~/errors.txt"), "--error-log"),
+    (("--message-log", "/var/tmp/m.txt"), "--message-log"),
+    (("--save-state.files", "ok.xml,/tmp/state.xml"), "--save-state.files"),
+    (("--device.rerouting.output", "/tmp/w.xml"), "--device.rerouting.output"),
+    (("--save-configuration", "/tmp/c.sumocfg"), "--save-configuration"),
+    (("--output-prefix", "../"), "--output-prefix"),
+    (("--summary-output",), "--summary-output"),
+])
+def test_extra_args_may_not_write_outside_the_run_folder(grid, args, option):
+    with pytest.raises(EvsumoError, match=f"sumo.extra_args: {option} .*outside|{option} .*out "):
+        SumoTravel(grid, TeleportTravel(), extra_args=args)
+
+
+def test_extra_args_outputs_land_in_the_run_folder(grid, harness, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # SUMO would write a relative path here, beside the run
+    h = harness(grid, seed=1, extra_args=("--tripinfo-output", "my_trips.xml",
+                                          "--statistic-output=s.xml",
+                                          "--time-to-teleport", "300", "--fcd-output.geo", "true"))
+    _fleet_run(h, cars=2, legs=1)
+    h.travel.close()
+    assert "<tripinfo " in (tmp_path / "run0" / "my_trips.xml").read_text()
+    assert (tmp_path / "run0" / "s.xml").is_file()
+    assert not (tmp_path / "my_trips.xml").exists()
+
+
+def test_temporary_folder_is_removed_when_sumo_fails_to_start(grid, tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    travel = SumoTravel(grid, TeleportTravel(), extra_args=("--no-such-option", "1"))
+    with pytest.raises(EvsumoError, match="SUMO did not start"):
+        travel.start(simpy.Environment(), tmp_path / "run")
+    assert list(tmp_path.glob("evsumo-sumo-*")) == []
+
+
+def test_temporary_folder_is_removed_after_ctrl_c(grid, tmp_path):
+    """SIGINT to `evsumo run` in SUMO mode, while it runs: no evsumo-sumo-* folder is left."""
+    from evsumo.scenario import scenario_from_dict
+    from evsumo.scenario.load import write_scenario
+
+    scn = scenario_from_dict({
+        "name": "ctrl_c", "duration_h": 24.0, "fleet": {"size": 20},
+        "chargers": {"count": 2, "posts": 2}, "travel": {"model": "sumo"},
+        "sumo": {"net": str(grid), "mode": "micro", "step_s": 1.0},
+        "demand": {"source": "synthetic", "rate_per_min": 2.0,
+                   "bounds": [40.7505, 40.7540, -73.9885, -73.9800]},
+        "output": {"plots": False, "progress": True}})
+    write_scenario(scn, tmp_path / "ctrl_c.toml")
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp), "PYTHONPATH": str(Path(evsumo.__file__).parents[1])}
+    proc = subprocess.Popen([sys.executable, "-m", "evsumo", "run", str(tmp_path / "ctrl_c.toml"),
+                             "--out", str(tmp_path / "run")], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "run" / "sumo_log.txt").exists() and proc.poll() is None:
+            assert time.monotonic() < deadline, "SUMO did not start within 60 s"
+            time.sleep(0.2)
+        time.sleep(2.0)  # well into the run
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode != 0
+    assert list(tmp.glob("evsumo-sumo-*")) == []

@@ -55,14 +55,19 @@ def demand_overrides(demand: str, trips_per_day: float, sample: str) -> list[str
             "demand.bounds=[40.715, 40.765, -74.005, -73.965]"]
 
 
+def runs_folder(out: Path | None) -> Path:
+    """``out``, or a new temporary folder: a second benchmark never meets the first's runs."""
+    return out if out is not None else Path(tempfile.mkdtemp(prefix="evsumo-bench-"))
+
+
 def bench_run(mode: str, hours: float, start: str, fleet: int, demand: list[str],
-              out: Path) -> dict:
+              out: Path, net: str = "manhattan") -> dict:
     """One engine run in SUMO ``mode``; returns its KPIs with timing figures added."""
     from evsumo.engine.run import run_scenario
     from evsumo.scenario.load import load_scenario
 
     overrides = [
-        f"start={start}", f"duration_h={hours}", "travel.model=sumo", "sumo.net=manhattan",
+        f"start={start}", f"duration_h={hours}", "travel.model=sumo", f"sumo.net={net}",
         f"sumo.mode={mode}", f"sumo.step_s={5.0 if mode == 'meso' else 1.0}",
         f"fleet.size={fleet}", "chargers.count=270", "chargers.posts=4",
         "charging.threshold=night",  # the paper's C(t): 0.4 by day, 0.95 at night
@@ -108,7 +113,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sample", default="tlc/samples/yellow_tripdata_2022_sample10k.csv",
                         help="TLC sample (under EVSUMO_DATA) the demand is calibrated on")
     parser.add_argument("--skip-build", action="store_true")
-    parser.add_argument("--out", type=Path, default=Path(tempfile.gettempdir()) / "evsumo-bench")
+    parser.add_argument("--net", default="manhattan",
+                        help="network region or .net.xml file the fleet runs on")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="folder for the runs (default: a new temporary folder each time)")
     args = parser.parse_args(argv)
     if not os.environ.get("EVSUMO_DATA"):
         print("set EVSUMO_DATA to the shared data folder", file=sys.stderr)
@@ -116,9 +124,11 @@ def main(argv: list[str] | None = None) -> int:
     data_dir = Path(os.environ["EVSUMO_DATA"])
     if not args.skip_build:
         bench_build(data_dir)
+    out = runs_folder(args.out)
+    print(f"runs in {out}")
     for mode in ("meso", "micro") if args.mode == "both" else (args.mode,):
         demand = demand_overrides(args.demand, args.trips_per_day, args.sample)
-        kpis = bench_run(mode, args.hours, args.start, args.fleet, demand, args.out)
+        kpis = bench_run(mode, args.hours, args.start, args.fleet, demand, out, args.net)
         report(mode, kpis, args.hours)
     return 0
 

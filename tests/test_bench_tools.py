@@ -1,0 +1,33 @@
+"""The benchmarks run twice in a row (each run in a folder of its own)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from evsumo.network.build import grid_network
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tool(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.sumo
+def test_bench_sumo_runs_twice_in_a_row(data_dir, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
+    grid = grid_network(tmp_path / "grid.net.xml", 8, 200.0)  # where the bench box's demand is
+    bench = _tool("bench_sumo")
+    argv = ["--skip-build", "--net", str(grid), "--hours", "0.1", "--fleet", "20",
+            "--trips-per-day", "200000"]
+    assert bench.main(argv) == 0
+    assert bench.main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.count("[meso] requests") == 2
+    assert len(list(tmp_path.glob("evsumo-bench-*"))) == 2

@@ -314,7 +314,7 @@ class SumoTravel(TravelModel):
         self._counters["sumo_legs"] += 1
         leg.extra.update(vid=vid, edges=edges, teleports=0)
         self._driving[vid] = leg
-        self._check.watch(vid, edges, o_pos, d_pos)
+        self._check.watch(vid, edges, o_pos, d_pos, self._sumo_t)
         if self._wake is not None and not self._wake.triggered:
             self._wake.succeed()
         return leg
@@ -494,7 +494,7 @@ class SumoTravel(TravelModel):
                 continue
             if vid in colliding:
                 self._gone(vid, leg, "collision", "removed_vehicles")
-            elif self._check.reached(vid):
+            elif self._check.reached(vid, self._sumo_t):
                 self._check.forget(vid)
                 self._arrived(leg)
             else:
@@ -504,7 +504,7 @@ class SumoTravel(TravelModel):
             live.update(sim.getPendingVehicles())
             for vid in [v for v in self._driving if v not in live]:
                 self._gone(vid, self._driving.pop(vid), "vanished", "vanished_vehicles")
-        self._check.observe(self._sumo)
+        self._check.observe(self._sumo, self._sumo_t)
 
     def _gone(self, vid: str, leg: Leg, reason: str, counter: str) -> None:
         """Fail a leg whose vehicle left SUMO without arriving; the car stands where it was

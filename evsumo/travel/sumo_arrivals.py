@@ -4,39 +4,48 @@
 that reached its destination, and one SUMO removed inside the step (``--time-to-teleport.remove``,
 ``--collision.action remove``, a ``vehicle.remove`` by a step listener, ...). libsumo 1.28 has
 no list of removals and gives no reason, and removed vehicles are not in the teleport lists. So
-after every step this keeps where each driving fleet vehicle is (plain getters: a subscribed
-vehicle that something else removes makes libsumo's next step raise), and a vehicle that leaves
-SUMO farther from its destination than it could have driven in that step did not arrive: it was
-removed. The bound is physical: micro, the last speed plus one step of the vehicle type's
-acceleration; meso (whose positions are segment starts and whose speeds can be invalid), twice
-the fastest lane speed left on the route, from the end of the current edge. A removal within
-that reach of the destination counts as an arrival (misreporting at most one step's drive).
+this keeps where each driving fleet vehicle was last seen (plain getters: a subscribed vehicle
+that something else removes makes libsumo's next step raise), and a vehicle that leaves SUMO
+farther from its destination than it could have driven since did not arrive: it was removed.
+The bound is physical: micro, the speed seen plus the vehicle type's acceleration, step by
+step; meso (whose positions are segment starts and whose speeds can be invalid), twice the
+fastest lane speed of the route, from the end of the edge it was on. A vehicle is looked at
+after every step once it could arrive within the next one, and at most every
+:data:`LOOK_EVERY_S` before that. A removal within one step's reach of the destination counts
+as an arrival (misreporting at most one step's drive).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from itertools import accumulate
 
+LOOK_EVERY_S = 30.0  # longest time between looks at a vehicle far from its target
 _MARGIN_M = 5.0  # lane lengths differ from the edge's by a few metres on curves
 _SPEED_FACTOR_MAX = 2.0  # SUMO clips every vehicle's drawn speed factor at 2
 
 
 @dataclass(slots=True)
 class Seen:
-    """A fleet vehicle as it was after the last step."""
+    """A fleet vehicle as it was when last looked at."""
 
     road: str  # edge or internal ":junction" lane id
     pos: float  # position on it (meso: the start of the vehicle's segment)
-    index: int  # route index (micro, on a junction: the edge before it)
-    speed: float
+    index: int  # route index (on a junction: the edge before it)
+    speed: float  # micro only (meso's can be invalid)
 
 
 @dataclass(slots=True)
 class _Watched:
     edges: tuple[str, ...]
+    after: tuple[float, ...]  # after[i]: length of edges[i:-1], the middle of the route
     d_pos: float
+    top_mps: float  # fastest any vehicle can drive on the route
     seen: Seen
+    seen_t: float
+    look_t: float
     teleporting: bool = False
 
 
@@ -51,9 +60,15 @@ class ArrivalCheck:
         self._length, self._speed, self._accel = length, speed, float(accel_mps2)
         self._watched: dict[str, _Watched] = {}
 
-    def watch(self, vid: str, edges: Sequence[str], o_pos: float, d_pos: float) -> None:
-        """Start watching a vehicle just added to SUMO at ``o_pos`` on ``edges[0]``."""
-        self._watched[vid] = _Watched(tuple(edges), float(d_pos), Seen(edges[0], o_pos, 0, 0.0))
+    def watch(self, vid: str, edges: Sequence[str], o_pos: float, d_pos: float,
+              now: float) -> None:
+        """Start watching a vehicle added to SUMO at ``o_pos`` on ``edges[0]`` at ``now``."""
+        edges = tuple(edges)
+        middle = [self._length(e) for e in edges[:-1]] + [0.0]
+        after = tuple(accumulate(reversed(middle)))[::-1]
+        top = _SPEED_FACTOR_MAX * max(self._speed(e) for e in edges)
+        self._watched[vid] = _Watched(edges, after, float(d_pos), top,
+                                      Seen(edges[0], o_pos, 0, 0.0), now, now)
 
     def forget(self, vid: str) -> Seen | None:
         """Stop watching ``vid``; returns where it was last seen."""
@@ -65,42 +80,53 @@ class ArrivalCheck:
         if vid in self._watched:
             self._watched[vid].teleporting = starting
 
-    def observe(self, sumo) -> None:
-        """After a step: remember where every watched vehicle (all in SUMO) is now."""
+    def observe(self, sumo, now: float) -> None:
+        """After a step: look at the watched vehicles (all in SUMO) that are due."""
         v = sumo.vehicle
         for vid, w in self._watched.items():
+            if now < w.look_t:
+                continue
             road = v.getRoadID(vid)
-            if road:  # "" while not inserted yet, or teleporting
-                speed = v.getSpeed(vid) if self.micro else 0.0  # meso's can be invalid
-                w.seen = Seen(road, v.getLanePosition(vid), v.getRouteIndex(vid), speed)
+            if not road:  # not inserted yet, or teleporting
+                w.look_t = now
+                continue
+            try:  # the route index from the road, saving a call (a junction is not on it)
+                index = w.edges.index(road, w.seen.index)
+            except ValueError:
+                index = v.getRouteIndex(vid)
+            speed = v.getSpeed(vid) if self.micro else 0.0
+            w.seen, w.seen_t = Seen(road, v.getLanePosition(vid), index, speed), now
+            steps = math.floor((self._remaining_m(w) - _MARGIN_M) / (w.top_mps * self.step_s))
+            w.look_t = now + self.step_s * min(max(steps, 1), LOOK_EVERY_S / self.step_s)
 
     def seen(self, vid: str) -> Seen:
-        """Where a watched vehicle was after the last step."""
+        """Where a watched vehicle was when last looked at."""
         return self._watched[vid].seen
 
-    def reached(self, vid: str) -> bool:
-        """Whether ``vid``, gone from SUMO in the last step, can have reached its target."""
+    def reached(self, vid: str, now: float) -> bool:
+        """Whether ``vid``, gone from SUMO in the step to ``now``, can have reached its target."""
         w = self._watched[vid]
         if w.teleporting:  # SUMO moved it along its route to the end: SUMO's own arrival
             return True
-        return self._remaining_m(w) <= self._reach_m(w) + _MARGIN_M
+        return self._remaining_m(w) <= self._reach_m(w, now - w.seen_t) + _MARGIN_M
 
     def _remaining_m(self, w: _Watched) -> float:
         """A lower bound of the route length from where it was seen to its target."""
-        s, edges = w.seen, w.edges
-        last = len(edges) - 1
+        s = w.seen
+        last = len(w.edges) - 1
         index = min(max(s.index, 0), last)
         on_junction = s.road.startswith(":")
         if index == last and not on_junction:
             return max(w.d_pos - s.pos, 0.0) if self.micro else 0.0
-        rest = 0.0 if on_junction or not self.micro else self._length(edges[index]) - s.pos
-        return max(rest, 0.0) + sum(self._length(e) for e in edges[index + 1:last]) + w.d_pos
+        rest = 0.0 if on_junction or not self.micro else self._length(w.edges[index]) - s.pos
+        return max(rest, 0.0) + w.after[min(index + 1, last)] + w.d_pos
 
-    def _reach_m(self, w: _Watched) -> float:
-        """How far the vehicle can have driven in one step from how it was seen."""
+    def _reach_m(self, w: _Watched, elapsed_s: float) -> float:
+        """How far the vehicle can have driven in ``elapsed_s`` since it was seen."""
+        top = w.top_mps * elapsed_s
+        if not self.micro:
+            return top
+        steps = round(elapsed_s / self.step_s)  # Euler: v grows by at most accel·dt a step
         dt = self.step_s
-        if self.micro:
-            return (max(w.seen.speed, 0.0) + self._accel * dt) * dt
-        index = min(max(w.seen.index, 0), len(w.edges) - 1)
-        fastest = max(self._speed(e) for e in w.edges[index:])
-        return _SPEED_FACTOR_MAX * fastest * dt
+        return min(top, steps * max(w.seen.speed, 0.0) * dt
+                   + self._accel * dt * dt * steps * (steps + 1) / 2)

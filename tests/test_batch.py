@@ -227,7 +227,7 @@ def test_summary_has_one_row_per_run_and_mean_std_over_seeds(tmp_path):
     assert math.isnan(groups["service_level_std"].iloc[1])  # one ok seed: no spread
     md = write_summary(tmp_path, runs, outcomes)
     assert "| Service level | 92.00% ± 2.83% | 80.00% |" in md
-    assert "| Requests | 11 ± 1 | 10 |" in md
+    assert "| Requests simulated | 11 ± 1 | 10 |" in md
     assert "`s-matching.d=3-seed=2`: boom" in md
     for name in ("runs.csv", "runs.parquet", "summary.csv", "summary.parquet", "summary.md"):
         assert (tmp_path / name).is_file()

@@ -364,3 +364,22 @@ def test_temporary_folder_is_removed_after_ctrl_c(grid, tmp_path):
         proc.kill()
     assert proc.returncode != 0
     assert list(tmp.glob("evsumo-sumo-*")) == []
+
+
+def test_car_removed_after_a_collision_fails_with_collision(grid, harness):
+    import libsumo
+
+    h = harness(grid, mode="micro", step_s=1.0, seed=1,
+                extra_args=("--collision.action", "remove", "--collision.check-junctions", "true"))
+    a, b = h.point("A0A1", 10.0), h.point("A4A5", 150.0)
+    _block("A1A2", 100.0)
+    h.travel.place(0, *a)
+    leg = h.travel.drive(0, "trip", a, b)
+    h.env.run(until=3)
+    vid = leg.extra["vid"]
+    libsumo.vehicle.setSpeedMode(vid, 0)  # ignore safe gaps: drive into the stopped car
+    libsumo.vehicle.setSpeed(vid, 13.0)
+    h.env.run(until=600)
+    assert leg.done.value.failed == "collision"
+    stats = h.travel.stats()
+    assert stats["removed_vehicles"] == 1 and stats["sumo_fleet_collisions"] == 1

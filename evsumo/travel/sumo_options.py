@@ -61,10 +61,11 @@ def check_extra_args(args: Sequence[str]) -> None:
             files = (value or "").split(",")
             bad = [f for f in files if not f or not _inside(f)]
             if bad:
+                stem = option.lstrip("-").removesuffix("-output").removesuffix(".output")
                 raise EvsumoError(
                     f"sumo.extra_args: {option} {value or '(no file)'} would write outside the "
                     f"run folder; give a file name relative to the run folder "
-                    f"(e.g. {option} sumo_{option.lstrip('-').replace('.', '_')}.xml)")
+                    f"(e.g. {option} sumo_{stem.replace('.', '_').replace('-', '_')}.xml)")
         elif option in _RENAMES_OUTPUTS and value and ("/" in value or "\\" in value):
             raise EvsumoError(f"sumo.extra_args: {option} {value} would move SUMO's outputs out "
                               f"of the run folder; it may not contain a folder")

@@ -124,6 +124,7 @@ class SumoTravel(TravelModel):
         self._wake: simpy.Event | None = None
         self._run_dir: Path | None = None
         self._work_dir: Path | None = None
+        self._cleanup: weakref.finalize | None = None  # removes _work_dir
         self._log: Path | None = None
         self._warnings: int | None = None  # counted once SUMO has closed its log
         self._check: ArrivalCheck | None = None
@@ -247,7 +248,7 @@ class SumoTravel(TravelModel):
                       f"in {self._log}", file=sys.stderr)
         if self._run_dir is not None and self._sumo is not None:
             self._write_speed_by_hour(self._run_dir)
-        if self._work_dir is not None:
+        if self._cleanup is not None:
             self._cleanup()
 
     # ------------------------------------------------------------------ interface
@@ -510,7 +511,8 @@ class SumoTravel(TravelModel):
         """Fail a leg whose vehicle left SUMO without arriving; the car stands where it was
         last seen, having driven the route up to there."""
         self._counters[counter] += 1
-        seen = self._check.forget(vid) or Seen(*leg.extra["origin_road"], 0, 0.0)
+        o_edge, o_pos = leg.extra["origin_road"]
+        seen = self._check.forget(vid) or Seen(o_edge, o_pos, 0, 0.0)
         edge, pos, metres = self._on_route(leg, seen.road, seen.pos, seen.index)
         self._pos[leg.car] = (edge, pos)
         lat, lon = self.roads.latlon_at(edge, pos)

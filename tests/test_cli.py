@@ -44,6 +44,11 @@ def test_quick_run_writes_the_run_folder(tmp_path, capsys):
     assert trips["request_time_s"].max() < 3600.0
     assert f"{kpis['requests']:,} requests" in stdout
     assert "Service level" in stdout and f"results: {out}" in stdout
+    # teleport mode drops nothing: both service levels are over the same requests
+    assert kpis["trips_dropped_off_network"] == 0
+    assert kpis["requests_in_demand"] == kpis["requests"]
+    assert kpis["service_level"] == kpis["service_level_on_network"]
+    assert "Requests in the demand" in stdout and "Requests dropped off the network" in stdout
 
 
 def test_flags_become_scenario_values_and_set_comes_last(tmp_path, capsys):

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import simpy
 
+import evsumo
 from evsumo.errors import EvsumoError
 from evsumo.network.build import grid_network
 from evsumo.travel.sumo import SumoTravel
@@ -212,3 +219,167 @@ def test_outputs_pass_through(grid, harness, tmp_path):
     _fleet_run(h, cars=3, legs=1)
     h.travel.close()
     assert "<tripinfo " in (tmp_path / "run0" / "sumo_tripinfo.xml").read_text()
+
+
+def _block(edge: str, pos: float) -> None:
+    """A non-fleet car stopped for good at ``pos`` on ``edge`` (one lane: nothing passes)."""
+    import libsumo
+
+    libsumo.route.add("blocker", [edge])
+    libsumo.vehicle.add("blocker", "blocker", depart="now", departPos=str(pos - 5.0))
+    libsumo.vehicle.setStop("blocker", edge, pos=pos, duration=1e6)
+
+
+def test_car_removed_by_sumo_inside_a_step_is_a_failed_leg(grid, harness):
+    # micro, a jam SUMO clears by removing the waiting car inside simulationStep: SUMO lists
+    # it among the arrived vehicles, and it must not be logged as an arrival
+    h = harness(grid, mode="micro", step_s=1.0, seed=1,
+                extra_args=("--time-to-teleport", "2", "--time-to-teleport.remove", "true"))
+    a, b = h.point("A0A1", 10.0), h.point("A4A5", 150.0)
+    _block("A2A3", 100.0)
+    h.travel.place(0, *a)
+    leg = h.travel.drive(0, "trip", a, b)
+    h.env.run(until=600)
+    r = leg.done.value
+    assert r.failed == "removed"
+    edge, pos = h.travel.road_position(0)
+    assert edge in ("A1A2", "A2A3") and (r.lat, r.lon) != b  # where it waited, not the target
+    roads = h.travel.roads
+    behind_blocker = sum(roads.edge_length[roads.edge_index(e)] for e in ("A0A1", "A1A2")) + 100
+    assert 100.0 < r.distance_mi * 1609.344 < behind_blocker
+    stats = h.travel.stats()
+    assert stats["removed_vehicles"] == 1 and stats["sumo_legs"] == 1
+    import libsumo
+
+    libsumo.vehicle.remove("blocker")
+    again = h.travel.drive(0, "trip", (r.lat, r.lon), h.point("B2C2", 20.0))  # still usable
+    h.env.run(until=1200)
+    assert again.done.value.failed is None
+
+
+def test_car_removed_by_a_step_listener_is_a_failed_leg(grid, harness):
+    import libsumo
+
+    class RemoveAt(libsumo.StepListener):
+        def __init__(self, vid: str, t: float):
+            super().__init__()
+            self.vid, self.t = vid, t
+
+        def step(self, t=0):
+            if libsumo.simulation.getTime() == self.t:
+                libsumo.vehicle.remove(self.vid)  # inside simulationStep, after SUMO's step
+            return True
+
+    h = harness(grid, seed=1)  # meso, 5 s steps
+    a, b = h.point("A0A1", 10.0), h.point("E4E5", 150.0)
+    h.travel.place(0, *a)
+    leg = h.travel.drive(0, "pickup", a, b)
+    listener = libsumo.addStepListener(RemoveAt(leg.extra["vid"], 40.0))
+    try:
+        h.env.run(until=600)
+    finally:
+        libsumo.removeStepListener(listener)
+    r = leg.done.value
+    assert r.failed == "removed" and r.duration_s == 40.0
+    assert h.travel.stats()["removed_vehicles"] == 1
+    assert 0 < r.distance_mi * 1609.344 < 40 * 14
+
+
+def test_arrivals_are_not_taken_for_removals(grid, harness):
+    for mode, step in (("micro", 1.0), ("meso", 5.0)):
+        h = harness(grid, mode=mode, step_s=step, seed=2)
+        out = _fleet_run(h, cars=10, legs=3, seed=2)
+        assert len(out) == 30 and all(f is None for *_, f in out)
+        assert h.travel.stats()["removed_vehicles"] == 0
+        h.travel.close()
+
+
+@pytest.mark.parametrize("args, option", [
+    (("--tripinfo-output", "/tmp/evsumo-elsewhere.xml"), "--tripinfo-output"),
+    (("--fcd-output=../fcd.xml",), "--fcd-output"),
+    (("--log", "/tmp/evsumo-log.txt"), "--log"),
+    (("-l", "../log.txt"), "-l"),
+    (("--error-log", "~/errors.txt"), "--error-log"),
+    (("--message-log", "/var/tmp/m.txt"), "--message-log"),
+    (("--save-state.files", "ok.xml,/tmp/state.xml"), "--save-state.files"),
+    (("--device.rerouting.output", "/tmp/w.xml"), "--device.rerouting.output"),
+    (("--save-configuration", "/tmp/c.sumocfg"), "--save-configuration"),
+    (("--output-prefix", "../"), "--output-prefix"),
+    (("--summary-output",), "--summary-output"),
+])
+def test_extra_args_may_not_write_outside_the_run_folder(grid, args, option):
+    with pytest.raises(EvsumoError, match=f"sumo.extra_args: {option} .*outside|{option} .*out "):
+        SumoTravel(grid, TeleportTravel(), extra_args=args)
+
+
+def test_extra_args_outputs_land_in_the_run_folder(grid, harness, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # SUMO would write a relative path here, beside the run
+    h = harness(grid, seed=1, extra_args=("--tripinfo-output", "my_trips.xml",
+                                          "--statistic-output=s.xml",
+                                          "--time-to-teleport", "300", "--fcd-output.geo", "true"))
+    _fleet_run(h, cars=2, legs=1)
+    h.travel.close()
+    assert "<tripinfo " in (tmp_path / "run0" / "my_trips.xml").read_text()
+    assert (tmp_path / "run0" / "s.xml").is_file()
+    assert not (tmp_path / "my_trips.xml").exists()
+
+
+def test_temporary_folder_is_removed_when_sumo_fails_to_start(grid, tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    travel = SumoTravel(grid, TeleportTravel(), extra_args=("--no-such-option", "1"))
+    with pytest.raises(EvsumoError, match="SUMO did not start"):
+        travel.start(simpy.Environment(), tmp_path / "run")
+    assert list(tmp_path.glob("evsumo-sumo-*")) == []
+
+
+def test_temporary_folder_is_removed_after_ctrl_c(grid, tmp_path):
+    """SIGINT to `evsumo run` in SUMO mode, while it runs: no evsumo-sumo-* folder is left."""
+    from evsumo.scenario import scenario_from_dict
+    from evsumo.scenario.load import write_scenario
+
+    scn = scenario_from_dict({
+        "name": "ctrl_c", "duration_h": 24.0, "fleet": {"size": 20},
+        "chargers": {"count": 2, "posts": 2}, "travel": {"model": "sumo"},
+        "sumo": {"net": str(grid), "mode": "micro", "step_s": 1.0},
+        "demand": {"source": "synthetic", "rate_per_min": 2.0,
+                   "bounds": [40.7505, 40.7540, -73.9885, -73.9800]},
+        "output": {"plots": False, "progress": True}})
+    write_scenario(scn, tmp_path / "ctrl_c.toml")
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp), "PYTHONPATH": str(Path(evsumo.__file__).parents[1])}
+    proc = subprocess.Popen([sys.executable, "-m", "evsumo", "run", str(tmp_path / "ctrl_c.toml"),
+                             "--out", str(tmp_path / "run")], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "run" / "sumo_log.txt").exists() and proc.poll() is None:
+            assert time.monotonic() < deadline, "SUMO did not start within 60 s"
+            time.sleep(0.2)
+        time.sleep(2.0)  # well into the run
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode != 0
+    assert list(tmp.glob("evsumo-sumo-*")) == []
+
+
+def test_car_removed_after_a_collision_fails_with_collision(grid, harness):
+    import libsumo
+
+    h = harness(grid, mode="micro", step_s=1.0, seed=1,
+                extra_args=("--collision.action", "remove", "--collision.check-junctions", "true"))
+    a, b = h.point("A0A1", 10.0), h.point("A4A5", 150.0)
+    _block("A1A2", 100.0)
+    h.travel.place(0, *a)
+    leg = h.travel.drive(0, "trip", a, b)
+    h.env.run(until=3)
+    vid = leg.extra["vid"]
+    libsumo.vehicle.setSpeedMode(vid, 0)  # ignore safe gaps: drive into the stopped car
+    libsumo.vehicle.setSpeed(vid, 13.0)
+    h.env.run(until=600)
+    assert leg.done.value.failed == "collision"
+    stats = h.travel.stats()
+    assert stats["removed_vehicles"] == 1 and stats["sumo_fleet_collisions"] == 1

@@ -71,7 +71,7 @@ def write_results(run_dir: Path, sim, scenario, trips: pd.DataFrame, wall_s: flo
     if trajectory is not None:
         table_to(pd.DataFrame(trajectory, columns=["time_s", "d"]), "d_trajectory.csv")
     kpis = compute_kpis(table, legs, sessions, samples, sim.fleet.size, sim.chargers.size,
-                        scenario.duration_h)
+                        scenario.duration_h, sim.counters.get("trips_dropped_off_network", 0))
     kpis.update(sim.counters)
     kpis.update(sim.travel.stats())
     kpis.update({

@@ -1,0 +1,132 @@
+"""Telling a fleet vehicle's arrival from its removal, which SUMO reports the same way.
+
+``simulation.getArrivedIDList`` lists every vehicle that left the simulation in the step: one
+that reached its destination, and one SUMO removed inside the step (``--time-to-teleport.remove``,
+``--collision.action remove``, a ``vehicle.remove`` by a step listener, ...). libsumo 1.28 has
+no list of removals and gives no reason, and removed vehicles are not in the teleport lists. So
+this keeps where each driving fleet vehicle was last seen (plain getters: a subscribed vehicle
+that something else removes makes libsumo's next step raise), and a vehicle that leaves SUMO
+farther from its destination than it could have driven since did not arrive: it was removed.
+The bound is physical: micro, the speed seen plus the vehicle type's acceleration, step by
+step; meso (whose positions are segment starts and whose speeds can be invalid), twice the
+fastest lane speed of the route, from the end of the edge it was on. A vehicle is looked at
+after every step once it could arrive within the next one, and at most every
+:data:`LOOK_EVERY_S` before that. A removal within one step's reach of the destination counts
+as an arrival (misreporting at most one step's drive).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from itertools import accumulate
+
+LOOK_EVERY_S = 30.0  # longest time between looks at a vehicle far from its target
+_MARGIN_M = 5.0  # lane lengths differ from the edge's by a few metres on curves
+_SPEED_FACTOR_MAX = 2.0  # SUMO clips every vehicle's drawn speed factor at 2
+
+
+@dataclass(slots=True)
+class Seen:
+    """A fleet vehicle as it was when last looked at."""
+
+    road: str  # edge or internal ":junction" lane id
+    pos: float  # position on it (meso: the start of the vehicle's segment)
+    index: int  # route index (on a junction: the edge before it)
+    speed: float  # micro only (meso's can be invalid)
+
+
+@dataclass(slots=True)
+class _Watched:
+    edges: tuple[str, ...]
+    after: tuple[float, ...]  # after[i]: length of edges[i:-1], the middle of the route
+    d_pos: float
+    top_mps: float  # fastest any vehicle can drive on the route
+    seen: Seen
+    seen_t: float
+    look_t: float
+    teleporting: bool = False
+
+
+class ArrivalCheck:
+    """Watches the driving fleet vehicles; says whether one that left SUMO reached its target."""
+
+    def __init__(self, micro: bool, step_s: float, length: Callable[[str], float],
+                 speed: Callable[[str], float], accel_mps2: float):
+        """``length``/``speed``: an edge's length (m) and lane speed (m/s); ``accel_mps2``:
+        the fleet vehicle type's maximum acceleration."""
+        self.micro, self.step_s = micro, float(step_s)
+        self._length, self._speed, self._accel = length, speed, float(accel_mps2)
+        self._watched: dict[str, _Watched] = {}
+
+    def watch(self, vid: str, edges: Sequence[str], o_pos: float, d_pos: float,
+              now: float) -> None:
+        """Start watching a vehicle added to SUMO at ``o_pos`` on ``edges[0]`` at ``now``."""
+        edges = tuple(edges)
+        middle = [self._length(e) for e in edges[:-1]] + [0.0]
+        after = tuple(accumulate(reversed(middle)))[::-1]
+        top = _SPEED_FACTOR_MAX * max(self._speed(e) for e in edges)
+        self._watched[vid] = _Watched(edges, after, float(d_pos), top,
+                                      Seen(edges[0], o_pos, 0, 0.0), now, now)
+
+    def forget(self, vid: str) -> Seen | None:
+        """Stop watching ``vid``; returns where it was last seen."""
+        w = self._watched.pop(vid, None)
+        return None if w is None else w.seen
+
+    def teleport(self, vid: str, starting: bool) -> None:
+        """A watched vehicle starts (or ends) a SUMO teleport."""
+        if vid in self._watched:
+            self._watched[vid].teleporting = starting
+
+    def observe(self, sumo, now: float) -> None:
+        """After a step: look at the watched vehicles (all in SUMO) that are due."""
+        v = sumo.vehicle
+        for vid, w in self._watched.items():
+            if now < w.look_t:
+                continue
+            road = v.getRoadID(vid)
+            if not road:  # not inserted yet, or teleporting
+                w.look_t = now
+                continue
+            try:  # the route index from the road, saving a call (a junction is not on it)
+                index = w.edges.index(road, w.seen.index)
+            except ValueError:
+                index = v.getRouteIndex(vid)
+            speed = v.getSpeed(vid) if self.micro else 0.0
+            w.seen, w.seen_t = Seen(road, v.getLanePosition(vid), index, speed), now
+            steps = math.floor((self._remaining_m(w) - _MARGIN_M) / (w.top_mps * self.step_s))
+            w.look_t = now + self.step_s * min(max(steps, 1), LOOK_EVERY_S / self.step_s)
+
+    def seen(self, vid: str) -> Seen:
+        """Where a watched vehicle was when last looked at."""
+        return self._watched[vid].seen
+
+    def reached(self, vid: str, now: float) -> bool:
+        """Whether ``vid``, gone from SUMO in the step to ``now``, can have reached its target."""
+        w = self._watched[vid]
+        if w.teleporting:  # SUMO moved it along its route to the end: SUMO's own arrival
+            return True
+        return self._remaining_m(w) <= self._reach_m(w, now - w.seen_t) + _MARGIN_M
+
+    def _remaining_m(self, w: _Watched) -> float:
+        """A lower bound of the route length from where it was seen to its target."""
+        s = w.seen
+        last = len(w.edges) - 1
+        index = min(max(s.index, 0), last)
+        on_junction = s.road.startswith(":")
+        if index == last and not on_junction:
+            return max(w.d_pos - s.pos, 0.0) if self.micro else 0.0
+        rest = 0.0 if on_junction or not self.micro else self._length(w.edges[index]) - s.pos
+        return max(rest, 0.0) + w.after[min(index + 1, last)] + w.d_pos
+
+    def _reach_m(self, w: _Watched, elapsed_s: float) -> float:
+        """How far the vehicle can have driven in ``elapsed_s`` since it was seen."""
+        top = w.top_mps * elapsed_s
+        if not self.micro:
+            return top
+        steps = round(elapsed_s / self.step_s)  # Euler: v grows by at most accel·dt a step
+        dt = self.step_s
+        return min(top, steps * max(w.seen.speed, 0.0) * dt
+                   + self._accel * dt * dt * steps * (steps + 1) / 2)

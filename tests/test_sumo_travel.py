@@ -353,7 +353,8 @@ def test_temporary_folder_is_removed_after_ctrl_c(grid, tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
-        while not (tmp_path / "run" / "sumo_log.txt").exists() and proc.poll() is None:
+        # the run is staged in a hidden folder beside --out until it ends
+        while not list(tmp_path.glob(".run.evsumo-tmp-*/sumo_log.txt")) and proc.poll() is None:
             assert time.monotonic() < deadline, "SUMO did not start within 60 s"
             time.sleep(0.2)
         time.sleep(2.0)  # well into the run

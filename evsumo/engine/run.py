@@ -140,7 +140,16 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
                 _reraise(again, staged, "results so far")
         staged.commit()
         _reraise(exc, staged, "results so far")
-    return RunResult(staged.commit(), kpis, time.perf_counter() - started)
+    run_dir = staged.commit()
+    _note_warnings(kpis, run_dir)
+    return RunResult(run_dir, kpis, time.perf_counter() - started)
+
+
+def _note_warnings(kpis: dict, run_dir: Path) -> None:
+    """One line on stderr for SUMO's warnings, which went to the run's ``sumo_log.txt``."""
+    if kpis.get("sumo_warnings"):
+        print(f"note: SUMO gave {kpis['sumo_warnings']:,} warnings (teleports, ...); they are "
+              f"in {run_dir / 'sumo_log.txt'}", file=sys.stderr)
 
 
 def _stop(bar, travel) -> None:

@@ -21,7 +21,6 @@ import io
 import math
 import os
 import shutil
-import sys
 import tempfile
 import time
 import warnings
@@ -243,9 +242,6 @@ class SumoTravel(TravelModel):
             with contextlib.suppress(*self._errors):
                 self._sumo.close()
             self._warnings = self._count_warnings()
-            if self._warnings:
-                print(f"note: SUMO gave {self._warnings:,} warnings (teleports, ...); they are "
-                      f"in {self._log}", file=sys.stderr)
         if self._run_dir is not None and self._sumo is not None:
             self._write_speed_by_hour(self._run_dir)
         if self._cleanup is not None:

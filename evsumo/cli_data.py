@@ -104,8 +104,11 @@ def _cmd_calibrate(args) -> int:
     else:
         trips, report = _load(args, args.trips, None, None)
         print(report.to_text())
-    cal = fit_correction(trips, distance=args.distance, seed=args.seed,
-                         test_share=args.test_share)
+    try:
+        cal = fit_correction(trips, distance=args.distance, seed=args.seed,
+                             test_share=args.test_share)
+    except EvsumoError as exc:
+        raise EvsumoError(f"{', '.join(map(str, args.trips))}: {exc}") from None
     save_calibration(cal, args.out)
     print(f"correction factor {cal.correction_factor:.4f} ({cal.distance}), R² {cal.r2:.3f}, "
           f"test MSE {cal.test_mse:.3f} (train {cal.n_train:,}, test {cal.n_test:,}); "

@@ -10,6 +10,7 @@ mean recorded duration, on all trips. The result is saved as TOML for a scenario
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -66,17 +67,33 @@ def fit_correction(trips: pd.DataFrame, distance: str = "haversine", seed: int =
     if denominator == 0:
         raise EvsumoError("calibration: every training trip starts where it ends")
     slope = float(x[train] @ y[train]) / denominator
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = float(y.mean() / hours.mean())
+    check_travel_values(slope, speed, "calibration")
     residual = y[test] - slope * x[test]
     total = float(((y[test] - y[test].mean()) ** 2).sum())
     return Calibration(
         correction_factor=slope,
         r2=1 - float(residual @ residual) / total if total > 0 else float("nan"),
         test_mse=float(residual @ residual) / len(test),
-        speed_mph=float(y.mean() / hours.mean()),
+        speed_mph=speed,
         n_train=len(train),
         n_test=len(test),
         distance=distance,
     )
+
+
+def check_travel_values(correction_factor: float, speed_mph: float, where: str) -> None:
+    """A factor and a speed a scenario accepts: finite, > 0 and within the ranges of
+    ``travel.correction_factor`` and ``travel.speed_mph``."""
+    from evsumo.scenario.load import check_field
+    from evsumo.scenario.model import TravelSection
+
+    for key, value in (("correction_factor", correction_factor), ("speed_mph", speed_mph)):
+        if not math.isfinite(value) or value <= 0:
+            raise EvsumoError(f"{where}: {key} must be a positive finite number, not "
+                              f"{value:g} (check the recorded distances and durations)")
+        check_field(TravelSection, key, value, f"{where}: {key}")
 
 
 def save_calibration(cal: Calibration, path: str | Path) -> None:
@@ -99,8 +116,12 @@ def load_calibration(path: str | Path) -> Calibration:
         raise EvsumoError(f"{path}: missing key(s) {', '.join(missing)}")
     values = {n: data[n] for n in names if n in data}
     for key in ("correction_factor", "speed_mph"):
-        if not isinstance(values[key], int | float) or not values[key] > 0:
+        if not isinstance(values[key], int | float) or isinstance(values[key], bool):
             raise EvsumoError(f"{path}: {key} must be a positive number, not {values[key]!r}")
+    if values.get("distance", "haversine") not in DISTANCES:
+        raise EvsumoError(f"{path}: distance must be one of {', '.join(DISTANCES)}, not "
+                          f"{values['distance']!r}")
+    check_travel_values(float(values["correction_factor"]), float(values["speed_mph"]), str(path))
     return Calibration(**values)
 
 

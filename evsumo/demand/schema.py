@@ -25,16 +25,20 @@ import numpy as np
 import pandas as pd
 
 from evsumo.errors import EvsumoError
+from evsumo.region import check_coordinates
 
 REQUIRED = ["request_time_s", "pickup_lat", "pickup_lon", "dropoff_lat", "dropoff_lon"]
+COORDINATES = REQUIRED[1:]
 OPTIONAL = ["trip_distance_mi", "trip_duration_s", "pickup_zone", "dropoff_zone"]
 
 
 def validate_trips(trips: pd.DataFrame, source: str = "trip table") -> pd.DataFrame:
     """Check the schema and values of a trip table; return it sorted, with float columns.
 
-    Raises :class:`EvsumoError` naming the source and the problem (missing column, empty
-    table, NaN or out-of-range coordinates, negative times).
+    Raises :class:`EvsumoError` naming the source and the problem: a missing column, an empty
+    table, a non-numeric, missing or non-finite value, a coordinate outside [-90, 90] /
+    [-180, 180], a negative time, a negative recorded distance or duration. Rows out of time
+    order are sorted (stable), not refused.
     """
     missing = [c for c in REQUIRED if c not in trips.columns]
     if missing:
@@ -45,22 +49,22 @@ def validate_trips(trips: pd.DataFrame, source: str = "trip table") -> pd.DataFr
     for col in REQUIRED + ["trip_distance_mi", "trip_duration_s"]:
         if col not in out.columns:
             continue
+        if pd.api.types.is_bool_dtype(out[col]) or pd.api.types.is_datetime64_any_dtype(out[col]):
+            raise EvsumoError(f"{source}: column {col} is not numeric (dtype {out[col].dtype})")
         try:
             out[col] = pd.to_numeric(out[col], errors="raise").astype(float)
         except (TypeError, ValueError) as exc:
             raise EvsumoError(f"{source}: column {col} is not numeric ({exc})") from None
-        bad = ~np.isfinite(out[col].to_numpy())
-        if col in REQUIRED and bad.any():
-            row = int(np.flatnonzero(bad)[0])
-            raise EvsumoError(f"{source}: {bad.sum()} row(s) with missing/NaN {col} "
-                              f"(first: row {row})")
-    for col, lo, hi in [("pickup_lat", -90, 90), ("dropoff_lat", -90, 90),
-                        ("pickup_lon", -180, 180), ("dropoff_lon", -180, 180)]:
         values = out[col].to_numpy()
-        if ((values < lo) | (values > hi)).any():
-            raise EvsumoError(f"{source}: {col} outside [{lo}, {hi}]")
-    if (out["request_time_s"].to_numpy() < 0).any():
-        raise EvsumoError(f"{source}: negative request_time_s")
+        bad = ~np.isfinite(values) | (values < 0 if col not in COORDINATES else False)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            problem = "missing, non-finite or negative" if col not in COORDINATES else \
+                "missing or non-finite"
+            raise EvsumoError(f"{source}: {bad.sum()} row(s) with {problem} {col} "
+                              f"(first: row {row}, {values[row]!r})")
+    check_coordinates({"pickup": (out["pickup_lat"], out["pickup_lon"]),
+                       "dropoff": (out["dropoff_lat"], out["dropoff_lon"])}, source)
     return out.sort_values("request_time_s", kind="stable").reset_index(drop=True)
 
 

@@ -31,6 +31,16 @@ def _zones(scenario: Scenario):
     return TaxiZones.load(scenario.data_dir / "tlc" / "taxi_zones")
 
 
+def demand_label(scenario: Scenario) -> str:
+    """How messages name the scenario's demand: its file(s), or the synthetic box."""
+    d = scenario.demand
+    if d.source == "synthetic":
+        return "demand.bounds (synthetic demand)"
+    if d.source == "file":
+        return f"demand.file {scenario.resolve(d.file)}"
+    return f"demand.file {', '.join(map(str, _tlc_files(scenario)))} ({d.source})"
+
+
 def load_demand(scenario: Scenario, rng: np.random.Generator) -> tuple[pd.DataFrame, dict]:
     """The scenario's trip table in ``[0, duration_s)``, and notes on how it was made."""
     d = scenario.demand
@@ -58,5 +68,6 @@ def load_demand(scenario: Scenario, rng: np.random.Generator) -> tuple[pd.DataFr
         notes["demand_sample_trips"] = int(model.n_sample)
     trips = trips[trips["request_time_s"] < scenario.duration_s].reset_index(drop=True)
     if trips.empty:
-        raise EvsumoError(f"demand: no trips in the first {scenario.duration_h:g} h")
+        raise EvsumoError(f"{demand_label(scenario)}: no trips in the first "
+                          f"{scenario.duration_h:g} h (duration_h)")
     return trips, notes

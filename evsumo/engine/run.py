@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import simpy
 
-from evsumo.demand.sources import load_demand
+from evsumo.demand.sources import demand_label, load_demand
 from evsumo.domain.fleet import Chargers
 from evsumo.engine import setup
 from evsumo.engine.simulation import Simulation
@@ -92,17 +92,18 @@ def prepare_simulation(scenario: Scenario, env: simpy.Environment, travel, trips
 
     Returns the simulation and the trip table it runs (trips off the network dropped).
     """
-    trips, off_network = setup.snap_trips(trips, travel)
+    trips, off_network = setup.snap_trips(trips, travel, demand_label(scenario))
     if trips.empty:
         raise EvsumoError("demand: every trip has an end off the road network")
     size = setup.fleet_size(scenario, trips, travel)
     lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"])
-    lat, lon = setup.snap_sites(lat, lon, travel, "chargers")
+    lat, lon = setup.snap_sites(lat, lon, travel, setup.site_label(scenario, "chargers"))
     p = 1 if scenario.travel.distance == "manhattan" else 2
     chargers = Chargers(lat, lon, posts, lat_ref=float(np.mean(trips.pickup_lat)),
                         minkowski_p=p)
     car_lat, car_lon = setup.car_positions(scenario, size, trips, rng["fleet"])
-    car_lat, car_lon = setup.snap_sites(car_lat, car_lon, travel, "fleet placement")
+    car_lat, car_lon = setup.snap_sites(car_lat, car_lon, travel, setup.site_label(scenario,
+                                                                                  "fleet"))
     fleet = setup.build_fleet(scenario, car_lat, car_lon, rng["fleet"])
     for car in range(fleet.size):
         travel.place(car, float(car_lat[car]), float(car_lon[car]))

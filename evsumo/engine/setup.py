@@ -11,7 +11,8 @@ from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.engine.simulation import Demand, Policies
 from evsumo.errors import EvsumoError
 from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
-from evsumo.scenario.model import Scenario
+from evsumo.region import check_coordinates, check_in_region
+from evsumo.scenario.model import MAX_POSTS, Scenario
 from evsumo.travel.base import TravelModel
 
 RNG_STREAMS = ("demand", "fleet", "chargers", "matching", "travel")
@@ -24,6 +25,7 @@ def rng_streams(seed: int) -> dict[str, np.random.Generator]:
 
 
 def _points_file(path, what: str) -> pd.DataFrame:
+    """A site table (lat, lon and optional columns), with valid finite coordinates."""
     try:
         table = pd.read_parquet(path) if str(path).endswith(".parquet") else pd.read_csv(path)
     except FileNotFoundError:
@@ -32,9 +34,24 @@ def _points_file(path, what: str) -> pd.DataFrame:
         raise EvsumoError(f"{what} file {path}: cannot read ({exc})") from None
     if not {"lat", "lon"} <= set(table.columns) or table.empty:
         raise EvsumoError(f"{what} file {path}: needs non-empty lat and lon columns")
-    if not np.isfinite(table[["lat", "lon"]].to_numpy(float)).all():
-        raise EvsumoError(f"{what} file {path}: NaN coordinates")
-    return table
+    try:
+        lat, lon = (pd.to_numeric(table[c], errors="raise").to_numpy(float) for c in ("lat", "lon"))
+    except (TypeError, ValueError) as exc:
+        raise EvsumoError(f"{what} file {path}: lat/lon are not numeric ({exc})") from None
+    check_coordinates({"": (lat, lon)}, f"{what} file {path}")
+    return table.assign(lat=lat, lon=lon)
+
+
+def _posts(table: pd.DataFrame, path) -> np.ndarray:
+    """The ``posts`` column of a charger file: whole numbers in [1, MAX_POSTS]."""
+    values = pd.to_numeric(table["posts"], errors="coerce").to_numpy(float)
+    bad = ~((values >= 1) & (values <= MAX_POSTS) & (np.mod(values, 1) == 0))
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise EvsumoError(f"charger file {path}: posts must be whole numbers in [1, {MAX_POSTS}] "
+                          f"({int(bad.sum())} row(s) not; first: row {row}, "
+                          f"{table['posts'].iloc[row]!r})")
+    return values.astype(int)
 
 
 def _bounds(scenario: Scenario, trips: pd.DataFrame):
@@ -48,8 +65,9 @@ def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Genera
     """Station sites and posts: random pickups in a percentile window, uniform, or a file."""
     c = scenario.chargers
     if c.placement == "file":
-        table = _points_file(scenario.resolve(c.file), "charger")
-        posts = table["posts"].to_numpy(int) if "posts" in table else np.full(len(table), c.posts)
+        path = scenario.resolve(c.file)
+        table = _points_file(path, "charger")
+        posts = _posts(table, path) if "posts" in table else np.full(len(table), c.posts)
         return table["lat"].to_numpy(float), table["lon"].to_numpy(float), posts
     if c.placement == "uniform":
         lat, lon = uniform_on_sphere(c.count, _bounds(scenario, trips), rng)
@@ -80,8 +98,27 @@ def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame,
     return trips.pickup_lat.to_numpy()[pick], trips.pickup_lon.to_numpy()[pick]
 
 
-def snap_trips(trips: pd.DataFrame, travel: TravelModel) -> tuple[pd.DataFrame, int]:
-    """Move trip ends onto the travel model's space; drop (and count) those off the network."""
+def site_label(scenario: Scenario, kind: str) -> str:
+    """How messages name stations (``kind="chargers"``) or car positions (``"fleet"``)."""
+    if kind == "chargers":
+        c = scenario.chargers
+        return f"chargers.file {scenario.resolve(c.file)}" if c.placement == "file" else \
+            f"chargers (placement {c.placement!r})"
+    f = scenario.fleet
+    return f"fleet.placement_file {scenario.resolve(f.placement_file)}" \
+        if f.placement == "file" else f"fleet placement ({f.placement!r})"
+
+
+def snap_trips(trips: pd.DataFrame, travel: TravelModel,
+               source: str = "trip table") -> tuple[pd.DataFrame, int]:
+    """Move trip ends onto the travel model's space; drop (and count) those off the network.
+
+    Trip ends outside the model's region are an error naming ``source``, not dropped.
+    """
+    if travel.region is not None:
+        check_in_region({"pickup": (trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy()),
+                         "dropoff": (trips.dropoff_lat.to_numpy(), trips.dropoff_lon.to_numpy())},
+                        travel.region, source)
     pick = travel.snap(trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy())
     drop = travel.snap(trips.dropoff_lat.to_numpy(), trips.dropoff_lon.to_numpy())
     ok = pick.ok & drop.ok
@@ -92,7 +129,11 @@ def snap_trips(trips: pd.DataFrame, travel: TravelModel) -> tuple[pd.DataFrame, 
 
 
 def snap_sites(lat, lon, travel: TravelModel, what: str) -> tuple[np.ndarray, np.ndarray]:
-    """Snap stations or car positions; a site off the network is an error, not a silent move."""
+    """Snap stations or car positions; a site outside the model's region or off the network
+    is an error, not a silent move."""
+    if travel.region is not None:
+        check_in_region({"": (np.asarray(lat, float), np.asarray(lon, float))}, travel.region,
+                        what)
     snapped = travel.snap(lat, lon)
     if not snapped.ok.all():
         bad = int(np.flatnonzero(~snapped.ok)[0])

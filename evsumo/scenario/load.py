@@ -4,16 +4,26 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 import os
 import tomllib
 import typing
 from datetime import datetime
 from pathlib import Path
+from zoneinfo import ZoneInfo
 
+import numpy as np
 import tomli_w
 
 from evsumo.errors import EvsumoError
+from evsumo.region import Region, check_in_region
 from evsumo.scenario.model import SECTIONS, Scenario
+
+NEW_YORK = ZoneInfo("America/New_York")
+#: limits on what a scenario asks for (docs/scenario.md, "Validation")
+MAX_TIMESERIES_SAMPLES = 1_000_000
+MAX_SUMO_STEPS = 1_000_000
+MAX_TRIPS = 50_000_000
 
 
 def _coerce(where: str, hint, value):
@@ -32,15 +42,16 @@ def _coerce(where: str, hint, value):
         if hint is float:
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise TypeError("expected a number")
+            if not math.isfinite(value):
+                raise ValueError("expected a finite number")
             return float(value)
         if hint is str:
             if not isinstance(value, str):
                 raise TypeError("expected a string")
             return value
         if hint is datetime:
-            if isinstance(value, datetime):
-                return value.replace(tzinfo=None)
-            return datetime.fromisoformat(str(value))
+            return _local_time(value if isinstance(value, datetime)
+                               else datetime.fromisoformat(str(value)))
         if origin is tuple:
             if not isinstance(value, (list, tuple)):
                 raise TypeError("expected a list")
@@ -53,6 +64,22 @@ def _coerce(where: str, hint, value):
     except (TypeError, ValueError) as exc:
         raise EvsumoError(f"scenario key {where}: {exc} (got {value!r})") from None
     raise EvsumoError(f"scenario key {where}: unsupported type {hint}")
+
+
+def _local_time(value: datetime) -> datetime:
+    """Naive New York local time; a written UTC offset is converted, not dropped."""
+    if value.tzinfo is None:
+        return value
+    return value.astimezone(NEW_YORK).replace(tzinfo=None)
+
+
+def check_field(cls, key: str, value, where: str) -> None:
+    """Apply the field check of ``cls.key`` to ``value``; the message starts with ``where``."""
+    meta = next(f.metadata for f in dataclasses.fields(cls) if f.name == key)
+    if "check" in meta:
+        predicate, message = meta["check"]
+        if not predicate(value):
+            raise EvsumoError(f"{where}: {message} (got {value!r})")
 
 
 def _build(cls, data: dict, prefix: str):
@@ -77,10 +104,7 @@ def _build(cls, data: dict, prefix: str):
         if "choices" in meta and value not in meta["choices"]:
             raise EvsumoError(f"scenario key {where}: {value!r} is not one of "
                               f"{', '.join(meta['choices'])}")
-        if "check" in meta:
-            predicate, message = meta["check"]
-            if not predicate(value):
-                raise EvsumoError(f"scenario key {where}: {message} (got {value!r})")
+        check_field(cls, key, value, f"scenario key {where}")
         kwargs[key] = value
     return cls(**kwargs)
 
@@ -97,6 +121,8 @@ def _cross_checks(s: Scenario) -> None:
     if any(not (0 <= c <= 1) or not (0 <= h < 24) for h, c in sched):
         raise EvsumoError("scenario key charging.schedule: hours in [0, 24), values in [0, 1]")
     _check_policy_names(s)
+    _check_sizes(s)
+    _check_synthetic_bounds(s)
     if s.fleet.placement == "file" and not s.fleet.placement_file:
         raise EvsumoError("scenario key fleet.placement_file: required when placement = 'file'")
     if s.chargers.placement == "file" and not s.chargers.file:
@@ -106,6 +132,41 @@ def _cross_checks(s: Scenario) -> None:
     if s.demand.source in ("tlc", "tlc_synth") and not (s.demand.file or s.demand.files):
         raise EvsumoError(f"scenario key demand.file: required when source = "
                           f"'{s.demand.source}'")
+
+
+def _check_sizes(s: Scenario) -> None:
+    """Time steps and demand volumes that would not finish, or not fit in memory."""
+    samples = s.duration_s / s.output.timeseries_step_s
+    if samples > MAX_TIMESERIES_SAMPLES:
+        raise EvsumoError(f"scenario key output.timeseries_step_s: {s.output.timeseries_step_s:g} "
+                          f"s over {s.duration_h:g} h is {samples:,.0f} samples, more than "
+                          f"{MAX_TIMESERIES_SAMPLES:,}; use a larger step")
+    steps = s.duration_s / s.sumo.step_s
+    if s.travel.model == "sumo" and steps > MAX_SUMO_STEPS:
+        raise EvsumoError(f"scenario key sumo.step_s: {s.sumo.step_s:g} s over {s.duration_h:g} h "
+                          f"is {steps:,.0f} SUMO steps, more than {MAX_SUMO_STEPS:,}; use a "
+                          "larger step or a shorter duration_h")
+    volumes = {"synthetic": ("demand.rate_per_min", s.demand.rate_per_min * 60 * s.duration_h),
+               "tlc_synth": ("demand.trips_per_day",
+                             s.demand.trips_per_day * math.ceil(s.duration_h / 24))}
+    if s.demand.source in volumes:
+        key, trips = volumes[s.demand.source]
+        if trips > MAX_TRIPS:
+            raise EvsumoError(f"scenario key {key}: {trips:,.0f} trips over {s.duration_h:g} h, "
+                              f"more than {MAX_TRIPS:,}")
+
+
+def _check_synthetic_bounds(s: Scenario) -> None:
+    """Synthetic demand (or uniform placement) in a box outside the teleport region."""
+    if s.travel.model != "teleport":
+        return   # SUMO travel checks the points against the network's area
+    lat0, lat1, lon0, lon1 = s.demand.bounds
+    if s.demand.source != "synthetic" and "uniform" not in (s.fleet.placement,
+                                                             s.chargers.placement):
+        return
+    region = Region(*s.demand.region, "demand.region")
+    corners = {"corner": (np.array([lat0, lat0, lat1, lat1]), np.array([lon0, lon1, lon0, lon1]))}
+    check_in_region(corners, region, "scenario key demand.bounds")
 
 
 def _check_policy_names(s: Scenario) -> None:
@@ -160,7 +221,14 @@ def _apply_calibration(scenario: Scenario) -> Scenario:
         return scenario
     from evsumo.demand.calibrate import load_calibration
 
-    cal = load_calibration(scenario.resolve(scenario.travel.calibration))
+    path = scenario.resolve(scenario.travel.calibration)
+    try:
+        cal = load_calibration(path)
+    except EvsumoError as exc:
+        raise EvsumoError(f"scenario key travel.calibration: {exc}") from None
+    if cal.distance != scenario.travel.distance:
+        raise EvsumoError(f"scenario key travel.calibration: {path} was fitted on {cal.distance} "
+                          f"distance, but travel.distance = {scenario.travel.distance!r}")
     travel = dataclasses.replace(scenario.travel, correction_factor=cal.correction_factor,
                                  speed_mph=cal.speed_mph)
     return dataclasses.replace(scenario, travel=travel)

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
+from evsumo.region import NYC_BOUNDS
+
 
 def _f(default, doc: str, check=None, choices=None):
     """A documented dataclass field; ``check`` is ``(predicate, message)``."""
@@ -31,20 +33,36 @@ AT_LEAST_ONE = (lambda v: v >= 1, "must be >= 1")
 HOUR = (lambda v: 0 <= v < 24, "must be an hour in [0, 24)")
 PERCENTILES = (lambda v: len(v) == 2 and 0 <= v[0] < v[1] <= 100,
                "must be [low, high] with 0 <= low < high <= 100")
-BOUNDS = (lambda v: len(v) == 4 and v[0] < v[1] and v[2] < v[3],
-          "must be [lat_min, lat_max, lon_min, lon_max] with min < max")
+BOUNDS = (lambda v: len(v) == 4 and -90 <= v[0] < v[1] <= 90 and -180 <= v[2] < v[3] <= 180,
+          "must be [lat_min, lat_max, lon_min, lon_max] with min < max, latitudes in [-90, 90] "
+          "and longitudes in [-180, 180]")
+
+
+def within(low: float, high: float, low_open: bool = False):
+    """A check that a value lies in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+    if low_open:
+        return (lambda v: low < v <= high, f"must be in ({low:g}, {high:g}]")
+    return (lambda v: low <= v <= high, f"must be in [{low:g}, {high:g}]")
+
+
+# Generous physical limits: anything outside is a typo or a unit mistake (docs/scenario.md,
+# "Validation"). Sizes are capped so that the per-car and per-trip arrays fit in memory.
+MAX_FLEET = 1_000_000
+MAX_STATIONS = 100_000
+MAX_POSTS = 1_000
+MAX_DURATION_H = 8784.0  # a leap year
 
 MANHATTAN_BOUNDS = (40.70, 40.88, -74.02, -73.91)
 
 
 @dataclass(frozen=True)
 class FleetSection:
-    size: int = _f(200, "number of EVs; 0 with `size_from_demand = true`", NON_NEGATIVE)
+    size: int = _f(200, "number of EVs; 0 with `size_from_demand = true`", within(0, MAX_FLEET))
     size_from_demand: bool = _f(False, "fleet = peak number of concurrent trips of the demand")
     battery_kwh: float = _f(51.25, "usable battery pack, kWh (Tesla Model 3 SR after 10% wear)",
-                            POSITIVE)
-    consumption_wh_per_mi: float = _f(230.0, "energy use, Wh per mile", POSITIVE)
-    charge_rate_kw: float = _f(20.0, "charging power per post, kW", POSITIVE)
+                            within(1, 1000))
+    consumption_wh_per_mi: float = _f(230.0, "energy use, Wh per mile", within(50, 3000))
+    charge_rate_kw: float = _f(20.0, "charging power per post, kW", within(0.5, 1000))
     initial_soc_min: float = _f(0.7, "initial SoC drawn uniformly from [min, max]", FRACTION)
     initial_soc_max: float = _f(0.95, "upper end of the initial SoC draw", FRACTION)
     placement: str = _f("pickups", "initial positions: random pickup points of the demand, "
@@ -55,8 +73,8 @@ class FleetSection:
 
 @dataclass(frozen=True)
 class ChargerSection:
-    count: int = _f(20, "number of charging stations", AT_LEAST_ONE)
-    posts: int = _f(4, "charging posts per station", AT_LEAST_ONE)
+    count: int = _f(20, "number of charging stations", within(1, MAX_STATIONS))
+    posts: int = _f(4, "charging posts per station", within(1, MAX_POSTS))
     placement: str = _f("pickups", "sites: random pickup points within `percentile_bounds`, "
                         "uniform in the demand bounds, or from `file`",
                         choices=("pickups", "uniform", "file"))
@@ -116,8 +134,10 @@ class TravelSection:
                     choices=("teleport", "sumo"))
     distance: str = _f("haversine", "teleport distance: haversine or manhattan",
                        choices=("haversine", "manhattan"))
-    correction_factor: float = _f(1.35, "road miles per straight-line mile", POSITIVE)
-    speed_mph: float = _f(11.21, "average speed (TLC 2024 taxis: 11.21 mph)", POSITIVE)
+    correction_factor: float = _f(1.35, "road miles per straight-line mile",
+                                     within(0.5, 5))
+    speed_mph: float = _f(11.21, "average speed (TLC 2024 taxis: 11.21 mph)",
+                             within(1, 100))
     calibration: str = _f("", "file from `evsumo data calibrate`; sets correction_factor and "
                           "speed_mph")
 
@@ -126,14 +146,17 @@ class TravelSection:
 class SumoSection:
     net: str = _f("manhattan", "network name under networks/ or a .net.xml(.gz) path")
     mode: str = _f("meso", "SUMO model: meso (mesoscopic) or micro", choices=("meso", "micro"))
-    step_s: float = _f(5.0, "SUMO step length, s (micro: use 1)", POSITIVE)
+    step_s: float = _f(5.0, "SUMO step length, s (micro: use 1)",
+                          within(0.001, 60))
     routing: str = _f("astar", "routing algorithm", choices=("astar", "dijkstra", "CH"))
-    snap_max_m: float = _f(200.0, "points farther than this from a road are dropped", POSITIVE)
+    snap_max_m: float = _f(200.0, "points farther than this from a road are dropped",
+                              within(0, 10_000, low_open=True))
     gui: bool = _f(False, "run sumo-gui (needs a display)")
     outputs: tuple[str, ...] = _f((), "SUMO outputs to write into the run folder, e.g. "
                                   "[\"tripinfo\", \"fcd\"]")
     background_file: str = _f("", "route/trip file of background (non-fleet) traffic")
-    background_rate_per_h: float = _f(0.0, "random background trips per hour", NON_NEGATIVE)
+    background_rate_per_h: float = _f(0.0, "random background trips per hour",
+                                         within(0, 1_000_000))
     traffic_profile: bool = _f(True, "use networks/NAME/traffic.toml (`evsumo net "
                                "calibrate-traffic`: background rate and speed factor per hour) "
                                "when no background traffic is set")
@@ -145,13 +168,19 @@ class DemandSection:
     source: str = _f("synthetic", "synthetic (paper §4.1.1 Poisson), file (trip table), "
                      "tlc (TLC trip records), tlc_synth (TLC-calibrated synthetic)",
                      choices=("synthetic", "file", "tlc", "tlc_synth"))
-    rate_per_min: float = _f(10.0, "synthetic: Poisson arrivals per minute", POSITIVE)
+    rate_per_min: float = _f(10.0, "synthetic: Poisson arrivals per minute",
+                                within(0, 10_000, low_open=True))
     bounds: tuple[float, float, float, float] = _f(
         MANHATTAN_BOUNDS, "synthetic: [lat_min, lat_max, lon_min, lon_max]", BOUNDS)
+    region: tuple[float, float, float, float] = _f(
+        NYC_BOUNDS, "teleport travel: [lat_min, lat_max, lon_min, lon_max] every trip end, "
+        "station and car must lie in (SUMO travel: the network's area widened by 50 km)",
+        BOUNDS)
     file: str = _f("", "file: trip table path (CSV/Parquet); tlc/tlc_synth: TLC file(s), "
                    "relative paths resolved against the data folder")
     files: tuple[str, ...] = _f((), "tlc: several TLC files")
-    trips_per_day: float = _f(75000.0, "tlc_synth: target daily volume", POSITIVE)
+    trips_per_day: float = _f(75000.0, "tlc_synth: target daily volume",
+                                 within(0, 10_000_000, low_open=True))
     manhattan_only: bool = _f(False, "tlc/tlc_synth: keep trips with both ends in Manhattan")
     lat_percentiles: tuple[float, float] = _f((0.0, 100.0), "tlc: latitude percentile window",
                                               PERCENTILES)
@@ -163,7 +192,8 @@ class DemandSection:
 @dataclass(frozen=True)
 class OutputSection:
     dir: str = _f("runs", "parent folder of run folders")
-    timeseries_step_s: float = _f(60.0, "fleet time-series resolution, s", POSITIVE)
+    timeseries_step_s: float = _f(60.0, "fleet time-series resolution, s",
+                                    within(0, 86_400, low_open=True))
     plots: bool = _f(True, "write PNG plots")
     progress: bool = _f(True, "show a progress bar over simulated time")
 
@@ -171,8 +201,10 @@ class OutputSection:
 @dataclass(frozen=True)
 class Scenario:
     name: str = _f("scenario", "scenario name (used for the run folder)")
-    start: datetime = _f(datetime(2024, 5, 1), "start, local New York time (ISO 8601)")
-    duration_h: float = _f(4.0, "simulated hours of arrivals", POSITIVE)
+    start: datetime = _f(datetime(2024, 5, 1), "start, local New York time (ISO 8601); a "
+                         "written UTC offset is converted to New York time")
+    duration_h: float = _f(4.0, "simulated hours of arrivals",
+                      within(0, MAX_DURATION_H, low_open=True))
     seed: int = _f(1, "seed of every random draw (demand, placement, fractional d, SUMO)",
                    NON_NEGATIVE)
     fleet: FleetSection = field(default_factory=FleetSection)

@@ -18,6 +18,8 @@ from typing import NamedTuple
 import numpy as np
 import simpy
 
+from evsumo.region import Region
+
 
 class LegResult(NamedTuple):
     """How a leg ended: distance driven, time taken, where the car is now.
@@ -62,6 +64,8 @@ class TravelModel(ABC):
     """Interface shared by :class:`~evsumo.travel.teleport.TeleportTravel` and ``SumoTravel``."""
 
     name: str = "abstract"
+    #: the area trip ends, stations and cars must lie in (None: anywhere); see evsumo.region
+    region: Region | None = None
 
     def start(self, env: simpy.Environment, run_dir=None) -> None:  # noqa: B027 - optional hook
         """Bind to the SimPy environment before the run (SUMO: start libsumo)."""

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+from evsumo.region import Region
 from evsumo.scenario.model import Scenario
 from evsumo.travel.base import TravelModel
 from evsumo.travel.teleport import TeleportTravel
 
 
 def teleport_from_scenario(scenario: Scenario) -> TeleportTravel:
-    """The paper's model with the scenario's distance, factor and speed."""
+    """The paper's model with the scenario's distance, factor, speed and region."""
     t = scenario.travel
-    return TeleportTravel(t.distance, t.correction_factor, t.speed_mph)
+    return TeleportTravel(t.distance, t.correction_factor, t.speed_mph,
+                          Region(*scenario.demand.region, "demand.region"))
 
 
 def make_travel(scenario: Scenario, seed: int) -> TravelModel:

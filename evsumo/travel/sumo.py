@@ -30,6 +30,7 @@ import simpy
 
 from evsumo.errors import EvsumoError
 from evsumo.network.build import resolve_net, sumo_binary
+from evsumo.network.load import net_region, read_net
 from evsumo.network.snap import RoadIndex, SnapReport
 from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
@@ -80,8 +81,6 @@ class SumoTravel(TravelModel):
         if gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             raise EvsumoError("sumo.gui needs a display, but DISPLAY is not set; "
                               "run headless (gui = false) or from a desktop session")
-        import sumolib
-
         self.net_file = Path(net_file)
         self.estimator = estimator
         self.mode, self.step_s, self.routing = mode, float(step_s), routing
@@ -91,8 +90,12 @@ class SumoTravel(TravelModel):
         self.start_hour, self.traffic_profile = float(start_hour), traffic_profile
         self.target_mph = tuple(target_mph)
         self.extra_args, self.seed = tuple(extra_args), int(seed)
-        net = sumolib.net.readNet(str(self.net_file), withInternal=False, withPrograms=False)
-        self.roads = RoadIndex(net)
+        net = read_net(self.net_file, "sumo.net")
+        try:
+            self.roads = RoadIndex(net)
+        except EvsumoError as exc:
+            raise EvsumoError(f"sumo.net {self.net_file}: {exc}") from None
+        self.region = net_region(net, self.net_file)
         self._successors = {e.getID(): tuple(t.getID() for t in e.getOutgoing())
                             for e in net.getEdges() if e.getFunction() == ""}
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving

@@ -6,6 +6,7 @@ import numpy as np
 import simpy
 
 from evsumo.geo import DISTANCES, SCALAR_DISTANCES
+from evsumo.region import Region
 from evsumo.travel.base import Leg, LegResult, TravelModel
 
 
@@ -19,7 +20,8 @@ class TeleportTravel(TravelModel):
     name = "teleport"
 
     def __init__(self, distance: str = "haversine", correction_factor: float = 1.0,
-                 speed_mph: float = 11.21):
+                 speed_mph: float = 11.21, region: Region | None = None):
+        self.region = region
         self._distance = DISTANCES[distance]
         self._distance_scalar = SCALAR_DISTANCES[distance]
         self.correction_factor = float(correction_factor)

@@ -17,6 +17,7 @@ from evsumo.demand.tlc import load_tlc
 from evsumo.demand.tlc_synth import learn_demand, peak_concurrent_trips
 from evsumo.demand.zones import TaxiZones
 from evsumo.errors import EvsumoError
+from evsumo.scenario.load import new_york_local
 
 
 def register(subparsers) -> None:
@@ -149,7 +150,7 @@ def _parse_time(text: str | None, option: str) -> datetime | None:
     if text is None:
         return None
     try:
-        return datetime.fromisoformat(text)
+        return new_york_local(datetime.fromisoformat(text))
     except ValueError:
         raise EvsumoError(f"{option}: not an ISO date/time: {text!r}") from None
 

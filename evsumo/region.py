@@ -66,7 +66,7 @@ def check_coordinates(points: Mapping[str, tuple[np.ndarray, np.ndarray]], what:
                 column = f"{label}_{axis}" if label else axis
                 raise EvsumoError(f"{what}: {int(bad.sum())} {column} value(s) missing or "
                                   f"outside [-{limit:g}, {limit:g}] (first: row {row}, "
-                                  f"{values[row]!r})")
+                                  f"{float(values[row])!r})")
 
 
 def check_in_region(points: Mapping[str, tuple[np.ndarray, np.ndarray]], region: Region,

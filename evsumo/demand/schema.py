@@ -62,7 +62,7 @@ def validate_trips(trips: pd.DataFrame, source: str = "trip table") -> pd.DataFr
             problem = "missing, non-finite or negative" if col not in COORDINATES else \
                 "missing or non-finite"
             raise EvsumoError(f"{source}: {bad.sum()} row(s) with {problem} {col} "
-                              f"(first: row {row}, {values[row]!r})")
+                              f"(first: row {row}, {float(values[row])!r})")
     check_coordinates({"pickup": (out["pickup_lat"], out["pickup_lon"]),
                        "dropoff": (out["dropoff_lat"], out["dropoff_lon"])}, source)
     return out.sort_values("request_time_s", kind="stable").reset_index(drop=True)

@@ -33,6 +33,7 @@ import shapely
 from evsumo.demand.schema import validate_trips
 from evsumo.demand.zones import TaxiZones
 from evsumo.errors import EvsumoError
+from evsumo.region import NYC_BOUNDS
 
 #: canonical column -> accepted TLC names (matched case-insensitively)
 ALIASES: dict[str, tuple[str, ...]] = {
@@ -52,7 +53,7 @@ COMMON = ("pickup_time", "dropoff_time", "distance")
 ZONE_COLUMNS = ("pickup_zone", "dropoff_zone")
 COORD_COLUMNS = ("pickup_lat", "pickup_lon", "dropoff_lat", "dropoff_lon")
 #: a generous box around the five boroughs; coordinates outside it (0/0...) are invalid
-NYC_AREA = {"lat": (40.3, 41.2), "lon": (-74.6, -73.3)}
+NYC_AREA = {"lat": NYC_BOUNDS[:2], "lon": NYC_BOUNDS[2:]}
 
 
 @dataclass

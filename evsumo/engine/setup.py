@@ -29,16 +29,16 @@ def _points_file(path, what: str) -> pd.DataFrame:
     try:
         table = pd.read_parquet(path) if str(path).endswith(".parquet") else pd.read_csv(path)
     except FileNotFoundError:
-        raise EvsumoError(f"{what} file not found: {path}") from None
+        raise EvsumoError(f"{what} {path}: file not found") from None
     except Exception as exc:  # noqa: BLE001 - any parser failure is a bad user file
-        raise EvsumoError(f"{what} file {path}: cannot read ({exc})") from None
+        raise EvsumoError(f"{what} {path}: cannot read ({exc})") from None
     if not {"lat", "lon"} <= set(table.columns) or table.empty:
-        raise EvsumoError(f"{what} file {path}: needs non-empty lat and lon columns")
+        raise EvsumoError(f"{what} {path}: needs non-empty lat and lon columns")
     try:
         lat, lon = (pd.to_numeric(table[c], errors="raise").to_numpy(float) for c in ("lat", "lon"))
     except (TypeError, ValueError) as exc:
-        raise EvsumoError(f"{what} file {path}: lat/lon are not numeric ({exc})") from None
-    check_coordinates({"": (lat, lon)}, f"{what} file {path}")
+        raise EvsumoError(f"{what} {path}: lat/lon are not numeric ({exc})") from None
+    check_coordinates({"": (lat, lon)}, f"{what} {path}")
     return table.assign(lat=lat, lon=lon)
 
 
@@ -48,7 +48,7 @@ def _posts(table: pd.DataFrame, path) -> np.ndarray:
     bad = ~((values >= 1) & (values <= MAX_POSTS) & (np.mod(values, 1) == 0))
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
-        raise EvsumoError(f"charger file {path}: posts must be whole numbers in [1, {MAX_POSTS}] "
+        raise EvsumoError(f"chargers.file {path}: posts must be whole numbers in [1, {MAX_POSTS}] "
                           f"({int(bad.sum())} row(s) not; first: row {row}, "
                           f"{table['posts'].iloc[row]!r})")
     return values.astype(int)
@@ -66,7 +66,7 @@ def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Genera
     c = scenario.chargers
     if c.placement == "file":
         path = scenario.resolve(c.file)
-        table = _points_file(path, "charger")
+        table = _points_file(path, "chargers.file")
         posts = _posts(table, path) if "posts" in table else np.full(len(table), c.posts)
         return table["lat"].to_numpy(float), table["lon"].to_numpy(float), posts
     if c.placement == "uniform":
@@ -88,9 +88,10 @@ def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame,
     """Initial car positions: random pickup points, uniform in bounds, or from a file."""
     f = scenario.fleet
     if f.placement == "file":
-        table = _points_file(scenario.resolve(f.placement_file), "fleet placement")
+        table = _points_file(scenario.resolve(f.placement_file), "fleet.placement_file")
         if len(table) < size:
-            raise EvsumoError(f"fleet placement file has {len(table)} rows for {size} cars")
+            raise EvsumoError(f"fleet.placement_file {f.placement_file}: {len(table)} rows for "
+                              f"{size} cars")
         return table["lat"].to_numpy(float)[:size], table["lon"].to_numpy(float)[:size]
     if f.placement == "uniform":
         return uniform_on_sphere(size, _bounds(scenario, trips), rng)

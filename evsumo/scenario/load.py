@@ -50,7 +50,7 @@ def _coerce(where: str, hint, value):
                 raise TypeError("expected a string")
             return value
         if hint is datetime:
-            return _local_time(value if isinstance(value, datetime)
+            return new_york_local(value if isinstance(value, datetime)
                                else datetime.fromisoformat(str(value)))
         if origin is tuple:
             if not isinstance(value, (list, tuple)):
@@ -66,8 +66,9 @@ def _coerce(where: str, hint, value):
     raise EvsumoError(f"scenario key {where}: unsupported type {hint}")
 
 
-def _local_time(value: datetime) -> datetime:
-    """Naive New York local time; a written UTC offset is converted, not dropped."""
+def new_york_local(value: datetime) -> datetime:
+    """Naive New York local time; a written UTC offset is converted (America/New_York), not
+    dropped."""
     if value.tzinfo is None:
         return value
     return value.astimezone(NEW_YORK).replace(tzinfo=None)

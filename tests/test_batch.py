@@ -137,7 +137,8 @@ def test_failing_run_is_reported_while_the_others_finish(tiny, tmp_path, capsys)
     out = tmp_path / "out"
     assert _cli(["batch", str(grid), "--jobs", "2", "--out", str(out)]) == 1
     text = capsys.readouterr()
-    assert "fleet.size: must be >= 0" in text.out and "tiny-fleet.size=-1-seed=2" in text.out
+    assert "fleet.size: must be in [0, 1,000,000]" in text.out
+    assert "tiny-fleet.size=-1-seed=2" in text.out
     assert text.err.count("  ok  ") == 2 and text.err.count("  failed  ") == 2
     runs = pd.read_csv(out / "runs.csv")
     assert len(runs) == 4

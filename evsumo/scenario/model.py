@@ -40,9 +40,12 @@ BOUNDS = (lambda v: len(v) == 4 and -90 <= v[0] < v[1] <= 90 and -180 <= v[2] < 
 
 def within(low: float, high: float, low_open: bool = False):
     """A check that a value lies in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+    def text(v: float) -> str:
+        return f"{int(v):,}" if float(v).is_integer() else f"{v:g}"
+
     if low_open:
-        return (lambda v: low < v <= high, f"must be in ({low:g}, {high:g}]")
-    return (lambda v: low <= v <= high, f"must be in [{low:g}, {high:g}]")
+        return (lambda v: low < v <= high, f"must be in ({text(low)}, {text(high)}]")
+    return (lambda v: low <= v <= high, f"must be in [{text(low)}, {text(high)}]")
 
 
 # Generous physical limits: anything outside is a typo or a unit mistake (docs/scenario.md,

@@ -156,6 +156,8 @@ CASES: list[Case] = [
     Case("value/timeseries_step_tiny", _set("output.timeseries_step_s", "1e-9"),
          ("output.timeseries_step_s",)),
     Case("value/sumo_step_tiny", _set("sumo.step_s", "1e-5", "--net", "{grid}"), ("sumo.step_s",)),
+    Case("value/sumo_steps_too_many", _set("sumo.step_s", "0.001", "--net", "{grid}"),
+         ("sumo.step_s",)),
     Case("value/snap_inf", _set("sumo.snap_max_m", "inf"), ("sumo.snap_max_m",)),
     Case("value/fleet_too_big", _set("fleet.size", "10000000"), ("fleet.size",)),
     Case("value/stations_too_many", _set("chargers.count", "1000000"), ("chargers.count",)),

@@ -158,13 +158,10 @@ def _check_sizes(s: Scenario) -> None:
 
 
 def _check_synthetic_bounds(s: Scenario) -> None:
-    """Synthetic demand (or uniform placement) in a box outside the teleport region."""
-    if s.travel.model != "teleport":
+    """Synthetic demand in a box outside the teleport region."""
+    if s.travel.model != "teleport" or s.demand.source != "synthetic":
         return   # SUMO travel checks the points against the network's area
     lat0, lat1, lon0, lon1 = s.demand.bounds
-    if s.demand.source != "synthetic" and "uniform" not in (s.fleet.placement,
-                                                             s.chargers.placement):
-        return
     region = Region(*s.demand.region, "demand.region")
     corners = {"corner": (np.array([lat0, lat0, lat1, lat1]), np.array([lon0, lon1, lon0, lon1]))}
     check_in_region(corners, region, "scenario key demand.bounds")

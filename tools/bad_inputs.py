@@ -126,6 +126,8 @@ def _set(key: str, value: str, *more: str) -> tuple[str, ...]:
 
 CASES: list[Case] = [
     # -- scenario values, through --set (the same path as the scenario file) ------------------
+    Case("value/start_year_1_utc", _set("start", "0001-01-01T00:00:00Z"), ("start",)),
+    Case("value/start_year_9999", _set("start", "9999-12-31T23:00:00"), ("start",)),
     Case("value/duration_inf", _set("duration_h", "inf"), ("duration_h",)),
     Case("value/duration_nan", _set("duration_h", "nan"), ("duration_h",)),
     Case("value/duration_huge", _set("duration_h", "100000"), ("duration_h",)),

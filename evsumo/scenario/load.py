@@ -61,7 +61,7 @@ def _coerce(where: str, hint, value):
             if len(value) != len(args):
                 raise TypeError(f"expected {len(args)} values")
             return tuple(_coerce(where, a, v) for a, v in zip(args, value, strict=True))
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise EvsumoError(f"scenario key {where}: {exc} (got {value!r})") from None
     raise EvsumoError(f"scenario key {where}: unsupported type {hint}")
 

@@ -205,7 +205,9 @@ class OutputSection:
 class Scenario:
     name: str = _f("scenario", "scenario name (used for the run folder)")
     start: datetime = _f(datetime(2024, 5, 1), "start, local New York time (ISO 8601); a "
-                         "written UTC offset is converted to New York time")
+                         "written UTC offset is converted to New York time",
+                         (lambda v: 1900 <= v.year <= 2200, "must be a time in the years "
+                          "1900 to 2200"))
     duration_h: float = _f(4.0, "simulated hours of arrivals",
                       within(0, MAX_DURATION_H, low_open=True))
     seed: int = _f(1, "seed of every random draw (demand, placement, fractional d, SUMO)",

@@ -288,7 +288,10 @@ def build_grid(python: str, env: dict, folder: Path) -> Path:
     path = folder / "grid.net.xml"
     code = ("import sys; from pathlib import Path; from evsumo.network.build import grid_network;"
             " grid_network(Path(sys.argv[1]), number=3, length=100.0)")
-    subprocess.run([python, "-c", code, str(path)], env=env, check=True, capture_output=True)
+    done = subprocess.run([python, "-c", code, str(path)], env=env, capture_output=True,
+                          text=True)
+    if done.returncode != 0:
+        sys.exit(f"cannot build the test network with {python}:\n{done.stderr}")
     return path
 
 

@@ -137,10 +137,8 @@ class TravelSection:
                     choices=("teleport", "sumo"))
     distance: str = _f("haversine", "teleport distance: haversine or manhattan",
                        choices=("haversine", "manhattan"))
-    correction_factor: float = _f(1.35, "road miles per straight-line mile",
-                                     within(0.5, 5))
-    speed_mph: float = _f(11.21, "average speed (TLC 2024 taxis: 11.21 mph)",
-                             within(1, 100))
+    correction_factor: float = _f(1.35, "road miles per straight-line mile", within(0.5, 5))
+    speed_mph: float = _f(11.21, "average speed (TLC 2024 taxis: 11.21 mph)", within(1, 100))
     calibration: str = _f("", "file from `evsumo data calibrate`; sets correction_factor and "
                           "speed_mph")
 
@@ -149,17 +147,15 @@ class TravelSection:
 class SumoSection:
     net: str = _f("manhattan", "network name under networks/ or a .net.xml(.gz) path")
     mode: str = _f("meso", "SUMO model: meso (mesoscopic) or micro", choices=("meso", "micro"))
-    step_s: float = _f(5.0, "SUMO step length, s (micro: use 1)",
-                          within(0.001, 60))
+    step_s: float = _f(5.0, "SUMO step length, s (micro: use 1)", within(0.001, 60))
     routing: str = _f("astar", "routing algorithm", choices=("astar", "dijkstra", "CH"))
     snap_max_m: float = _f(200.0, "points farther than this from a road are dropped",
-                              within(0, 10_000, low_open=True))
+                           within(0, 10_000, low_open=True))
     gui: bool = _f(False, "run sumo-gui (needs a display)")
     outputs: tuple[str, ...] = _f((), "SUMO outputs to write into the run folder, e.g. "
                                   "[\"tripinfo\", \"fcd\"]")
     background_file: str = _f("", "route/trip file of background (non-fleet) traffic")
-    background_rate_per_h: float = _f(0.0, "random background trips per hour",
-                                         within(0, 1_000_000))
+    background_rate_per_h: float = _f(0.0, "random background trips per hour", within(0, 1_000_000))
     traffic_profile: bool = _f(True, "use networks/NAME/traffic.toml (`evsumo net "
                                "calibrate-traffic`: background rate and speed factor per hour) "
                                "when no background traffic is set")
@@ -172,7 +168,7 @@ class DemandSection:
                      "tlc (TLC trip records), tlc_synth (TLC-calibrated synthetic)",
                      choices=("synthetic", "file", "tlc", "tlc_synth"))
     rate_per_min: float = _f(10.0, "synthetic: Poisson arrivals per minute",
-                                within(0, 10_000, low_open=True))
+                             within(0, 10_000, low_open=True))
     bounds: tuple[float, float, float, float] = _f(
         MANHATTAN_BOUNDS, "synthetic: [lat_min, lat_max, lon_min, lon_max]", BOUNDS)
     region: tuple[float, float, float, float] = _f(
@@ -183,7 +179,7 @@ class DemandSection:
                    "relative paths resolved against the data folder")
     files: tuple[str, ...] = _f((), "tlc: several TLC files")
     trips_per_day: float = _f(75000.0, "tlc_synth: target daily volume",
-                                 within(0, 10_000_000, low_open=True))
+                              within(0, 10_000_000, low_open=True))
     manhattan_only: bool = _f(False, "tlc/tlc_synth: keep trips with both ends in Manhattan")
     lat_percentiles: tuple[float, float] = _f((0.0, 100.0), "tlc: latitude percentile window",
                                               PERCENTILES)
@@ -196,7 +192,7 @@ class DemandSection:
 class OutputSection:
     dir: str = _f("runs", "parent folder of run folders")
     timeseries_step_s: float = _f(60.0, "fleet time-series resolution, s",
-                                    within(0, 86_400, low_open=True))
+                                  within(0, 86_400, low_open=True))
     plots: bool = _f(True, "write PNG plots")
     progress: bool = _f(True, "show a progress bar over simulated time")
 
@@ -209,7 +205,7 @@ class Scenario:
                          (lambda v: 1900 <= v.year <= 2200, "must be a time in the years "
                           "1900 to 2200"))
     duration_h: float = _f(4.0, "simulated hours of arrivals",
-                      within(0, MAX_DURATION_H, low_open=True))
+                           within(0, MAX_DURATION_H, low_open=True))
     seed: int = _f(1, "seed of every random draw (demand, placement, fractional d, SUMO)",
                    NON_NEGATIVE)
     fleet: FleetSection = field(default_factory=FleetSection)

@@ -20,6 +20,7 @@ from evsumo.demand.zones import TaxiZones
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import atomic_path
 from evsumo.output.run_folder import check_output_dir, make_dir
+from evsumo.scenario.load import new_york_local
 
 
 def register(subparsers) -> None:
@@ -128,8 +129,11 @@ def _cmd_calibrate(args) -> int:
     else:
         trips, report = _load(args, args.trips, None, None)
         print(report.to_text())
-    cal = fit_correction(trips, distance=args.distance, seed=args.seed,
-                         test_share=args.test_share)
+    try:
+        cal = fit_correction(trips, distance=args.distance, seed=args.seed,
+                             test_share=args.test_share)
+    except EvsumoError as exc:
+        raise EvsumoError(f"{', '.join(map(str, args.trips))}: {exc}") from None
     save_calibration(cal, args.out)
     print(f"correction factor {cal.correction_factor:.4f} ({cal.distance}), R² {cal.r2:.3f}, "
           f"test MSE {cal.test_mse:.3f} (train {cal.n_train:,}, test {cal.n_test:,}); "
@@ -170,7 +174,7 @@ def _parse_time(text: str | None, option: str) -> datetime | None:
     if text is None:
         return None
     try:
-        return datetime.fromisoformat(text)
+        return new_york_local(datetime.fromisoformat(text))
     except ValueError:
         raise EvsumoError(f"{option}: not an ISO date/time: {text!r}") from None
 

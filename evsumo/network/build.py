@@ -8,7 +8,7 @@ A region ``NAME`` lives in ``networks/NAME/``: ``network.toml`` is the recipe (c
 2. the same network again, keeping only the largest strongly connected part for the recipe's
    vehicle class (so every edge reaches every other) and, optionally, capping edge speeds with an
    edge patch (netconvert 1.28 has no ``--speed.maximum``; capping in the OSM drops guessed
-   signals, see DESIGN).
+   signals, see docs/sumo.md).
 
 The cache key hashes the source file's bytes, the recipe and the SUMO version: the network is
 rebuilt only when one of them changes (or with ``force``).

@@ -6,7 +6,7 @@ queued and charging cars are held by this model at their road positions (edge, p
 car id. A SimPy process steps SUMO on the step grid while fleet (or background) vehicles drive
 and pauses otherwise; an arrival found after a step fires the ``leg.done`` event the car
 process waits on. Distances come from the driven route (meso's ``getDistance`` counts each edge
-twice, see DESIGN), durations from the SimPy/SUMO clock. A vehicle SUMO removes inside a step
+twice, see docs/sumo.md), durations from the SimPy/SUMO clock. A vehicle SUMO removes inside a step
 is listed as arrived too: :mod:`~evsumo.travel.sumo_arrivals` tells the two apart. Removed,
 colliding and vanished vehicles, unroutable legs and SUMO errors are counted and turned into
 failed :class:`LegResult` s — never a hang, never a crash of the run. SUMO's warnings go to
@@ -181,7 +181,7 @@ class SumoTravel(TravelModel):
         }
         if self.mode == "meso":
             ours["--mesosim"] = "true"
-            ours["--meso-junction-control"] = "true"  # DESIGN: needed for NYC-like speeds
+            ours["--meso-junction-control"] = "true"  # needed for NYC-like speeds (docs/sumo.md)
         for name in self.outputs:
             option, filename = OUTPUTS[name]
             ours[option] = str(out_dir / filename)

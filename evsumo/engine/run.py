@@ -106,10 +106,14 @@ def prepare_simulation(scenario: Scenario, env: simpy.Environment, travel, trips
     fleet = setup.build_fleet(scenario, car_lat, car_lon, rng["fleet"])
     for car in range(fleet.size):
         travel.place(car, float(car_lat[car]), float(car_lon[car]))
-    demand = setup.demand_arrays(trips, travel, chargers, scenario.matching.reserve)
+    m = scenario.matching
+    demand = setup.demand_arrays(trips, travel, chargers, m.reserve, m.reserve_factor,
+                                 scenario.travel.trip_legs)
     sim = Simulation(scenario, env, fleet, chargers, demand, travel, policies,
                      Recorder(demand.size))
     sim.counters["trips_dropped_off_network"] = off_network
+    sim.counters["trip_legs_recorded"] = (0 if demand.recorded_s is None
+                                          else int(np.isfinite(demand.recorded_s).sum()))
     return sim, trips
 
 

@@ -10,6 +10,7 @@ from evsumo.demand.synthetic import uniform_on_sphere
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.engine.simulation import Demand, Policies
 from evsumo.errors import EvsumoError
+from evsumo.geo import to_local_xy_mi
 from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
 from evsumo.scenario.model import Scenario
 from evsumo.travel.base import TravelModel
@@ -44,8 +45,32 @@ def _bounds(scenario: Scenario, trips: pd.DataFrame):
             trips.pickup_lon.min(), trips.pickup_lon.max())
 
 
+def uniform_near_pickups(count: int, trips: pd.DataFrame, max_mi: float,
+                         rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` points uniform over the pickups' bounding box, each kept only if some pickup
+    is within ``max_mi`` straight-line Manhattan miles (points drawn in batches until enough)."""
+    from scipy.spatial import cKDTree
+
+    plat, plon = trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy()
+    bounds = (plat.min(), plat.max(), plon.min(), plon.max())
+    lat_ref = float(np.mean(plat))
+    tree = cKDTree(to_local_xy_mi(plat, plon, lat_ref))
+    lat, lon = np.empty(0), np.empty(0)
+    for _ in range(1000):
+        la, lo = uniform_on_sphere(max(count, 256), bounds, rng)
+        dist, _ = tree.query(to_local_xy_mi(la, lo, lat_ref), k=1, p=1,
+                             distance_upper_bound=max_mi * (1 + 1e-9))
+        keep = np.isfinite(dist)
+        lat, lon = np.concatenate([lat, la[keep]]), np.concatenate([lon, lo[keep]])
+        if len(lat) >= count:
+            return lat[:count], lon[:count]
+    raise EvsumoError("chargers: uniform_near_pickups found too few sites near the pickups "
+                      "(raise chargers.near_pickup_min)")
+
+
 def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Generator):
-    """Station sites and posts: random pickups in a percentile window, uniform, or a file."""
+    """Station sites and posts: random pickups in a percentile window, uniform (anywhere in
+    the bounds or near a pickup), or a file."""
     c = scenario.chargers
     if c.placement == "file":
         table = _points_file(scenario.resolve(c.file), "charger")
@@ -53,6 +78,10 @@ def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Genera
         return table["lat"].to_numpy(float), table["lon"].to_numpy(float), posts
     if c.placement == "uniform":
         lat, lon = uniform_on_sphere(c.count, _bounds(scenario, trips), rng)
+        return lat, lon, np.full(c.count, c.posts)
+    if c.placement == "uniform_near_pickups":
+        max_mi = c.near_pickup_min / 60.0 * scenario.travel.speed_mph
+        lat, lon = uniform_near_pickups(c.count, trips, max_mi, rng)
         return lat, lon, np.full(c.count, c.posts)
     lo, hi = c.percentile_bounds
     lat, lon = trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy()
@@ -101,22 +130,42 @@ def snap_sites(lat, lon, travel: TravelModel, what: str) -> tuple[np.ndarray, np
     return snapped.lat, snapped.lon
 
 
+def recorded_legs(trips: pd.DataFrame) -> tuple[np.ndarray, np.ndarray] | None:
+    """``travel.trip_legs = "recorded"``: the trips' recorded miles and duration truncated to
+    whole minutes (NaN where a trip lacks either), or None when the table has no records."""
+    if not {"trip_distance_mi", "trip_duration_s"} <= set(trips.columns):
+        return None
+    miles = trips["trip_distance_mi"].to_numpy(float)
+    seconds = np.floor(trips["trip_duration_s"].to_numpy(float) / 60.0) * 60.0
+    missing = ~(np.isfinite(miles) & np.isfinite(seconds) & (miles >= 0) & (seconds >= 0))
+    return np.where(missing, np.nan, miles), np.where(missing, np.nan, seconds)
+
+
 def demand_arrays(trips: pd.DataFrame, travel: TravelModel, chargers: Chargers,
-                  reserve: str = "nearest_charger") -> Demand:
-    """The trip table as engine arrays, with estimated trip miles and the energy reserve in
-    miles (to the station nearest the drop-off, or none: ``matching.reserve``)."""
+                  reserve: str = "nearest_charger", reserve_factor: float = 1.0,
+                  trip_legs: str = "model") -> Demand:
+    """The trip table as engine arrays, with the trip miles (the travel model's estimate, or
+    the recorded miles with ``trip_legs = "recorded"``) and the energy reserve in miles
+    (``reserve_factor`` × the miles to the station nearest the drop-off, or none)."""
     cols = {c: trips[c].to_numpy(float) for c in REQUIRED}
     trip_mi, _ = travel.estimate(cols["pickup_lat"], cols["pickup_lon"],
                                  cols["dropoff_lat"], cols["dropoff_lon"])
+    trip_mi = np.asarray(trip_mi, float)
     if reserve == "none":
         reserve_mi = np.zeros(len(trips))
     else:
         idx = chargers.nearest(cols["dropoff_lat"], cols["dropoff_lon"], k=1)[0][:, 0]
         reserve_mi, _ = travel.estimate(cols["dropoff_lat"], cols["dropoff_lon"],
                                         chargers.lat[idx], chargers.lon[idx])
+    reserve_mi = np.asarray(reserve_mi, float)
+    if reserve_factor != 1.0:
+        reserve_mi = reserve_mi * reserve_factor
+    recorded = recorded_legs(trips) if trip_legs == "recorded" else None
+    if recorded is not None:
+        trip_mi = np.where(np.isfinite(recorded[0]), recorded[0], trip_mi)
     return Demand(cols["request_time_s"], cols["pickup_lat"], cols["pickup_lon"],
-                  cols["dropoff_lat"], cols["dropoff_lon"], np.asarray(trip_mi, float),
-                  np.asarray(reserve_mi, float))
+                  cols["dropoff_lat"], cols["dropoff_lon"], trip_mi, reserve_mi,
+                  *(recorded or (None, None)))
 
 
 def fleet_size(scenario: Scenario, trips: pd.DataFrame, travel: TravelModel) -> int:
@@ -134,9 +183,17 @@ def fleet_size(scenario: Scenario, trips: pd.DataFrame, travel: TravelModel) -> 
 
 
 def build_fleet(scenario: Scenario, lat, lon, rng: np.random.Generator) -> Fleet:
-    """Cars at their positions with SoC drawn uniformly from the initial range."""
+    """Cars at their positions with SoC drawn uniformly from the initial range, or taken from
+    the placement file's ``soc`` column when it has one."""
     f = scenario.fleet
-    soc = rng.uniform(f.initial_soc_min, f.initial_soc_max, len(lat))
+    table = (_points_file(scenario.resolve(f.placement_file), "fleet placement")
+             if f.placement == "file" else None)
+    if table is not None and "soc" in table:
+        soc = table["soc"].to_numpy(float)[:len(lat)]
+        if not ((soc >= 0) & (soc <= 1)).all():
+            raise EvsumoError(f"fleet placement file {f.placement_file}: soc outside [0, 1]")
+    else:
+        soc = rng.uniform(f.initial_soc_min, f.initial_soc_max, len(lat))
     return Fleet(lat, lon, soc, f.battery_kwh, f.consumption_wh_per_mi / 1000.0, f.charge_rate_kw)
 
 

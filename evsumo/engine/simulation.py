@@ -38,8 +38,10 @@ class Demand:
     pickup_lon: np.ndarray
     dropoff_lat: np.ndarray
     dropoff_lon: np.ndarray
-    trip_mi: np.ndarray          # estimated trip miles (the travel model's estimate)
-    reserve_mi: np.ndarray       # estimated miles from the drop-off to its nearest charger
+    trip_mi: np.ndarray          # trip miles: the travel model's estimate, or the recorded miles
+    reserve_mi: np.ndarray       # miles kept for after the drop-off (matching.reserve[_factor])
+    recorded_mi: np.ndarray | None = None   # travel.trip_legs = "recorded": the leg's miles,
+    recorded_s: np.ndarray | None = None    # and seconds (NaN: the travel model drives it)
 
     @property
     def size(self) -> int:
@@ -86,6 +88,10 @@ class Simulation:
         self._to_place: set[int] = set()
         self._after_arrival = getattr(policies.selector, "after_arrival", None)
         self._min_kwh = scenario.matching.min_soc * fleet.battery_kwh
+        cap = scenario.matching.max_pickup_min
+        self._max_pickup_s = cap * 60.0 if cap > 0 else None
+        # charging.snapshot: cars this arrival's charging decision sent (matching sees them idle)
+        self._sent_now: list[int] | None = [] if scenario.charging.snapshot else None
 
     # -- bookkeeping -------------------------------------------------------------------
     def _set_state(self, car: int, state: int, trip: int = -1, charger: int = -1) -> None:
@@ -144,6 +150,8 @@ class Simulation:
             wait = d.time_s[trip] - self.env.now
             if wait > 0:
                 yield self.env.timeout(wait)
+            if self._sent_now is not None:
+                self._sent_now.clear()
             self.send_cars_to_chargers()
             self.match(trip)
 
@@ -154,6 +162,8 @@ class Simulation:
         mask = self.policies.available(f, self.env.now, cfg)
         if not self.charge_cfg.interruption:
             mask &= f.state == IDLE
+        if self._sent_now:
+            mask[self._sent_now] = True      # idle in the snapshot taken before charging
         cars = mask.nonzero()[0]
         chosen = -1
         if cars.size:
@@ -163,7 +173,10 @@ class Simulation:
             # enough energy for pickup + trip + reserve, keeping min_soc
             spare_kwh = soc * f.battery_kwh - pickup_mi * f.kwh_per_mi
             need_kwh = (d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi + self._min_kwh
-            cand = Candidates(cars, pickup_mi, pickup_s, soc, spare_kwh >= need_kwh)
+            feasible = spare_kwh >= need_kwh
+            if self._max_pickup_s is not None:
+                feasible &= pickup_s <= self._max_pickup_s
+            cand = Candidates(cars, pickup_mi, pickup_s, soc, feasible)
             i = self.policies.selector.select(cand)
             chosen = int(cars[i]) if i >= 0 else -1
         if self._after_arrival is not None:
@@ -171,8 +184,12 @@ class Simulation:
         if chosen < 0:
             if cars.size == 0:
                 self._trip_state(trip, TripState.UNAVAILABLE)
-            self._trip_state(trip, TripState.RENEGED,
-                             reason="no_car" if cars.size == 0 else "no_feasible_car")
+                reason = "no_car"
+            elif self._max_pickup_s is not None and pickup_s.min() > self._max_pickup_s:
+                reason = "pickup_over_max"       # every available car is too far
+            else:
+                reason = "no_feasible_car"
+            self._trip_state(trip, TripState.RENEGED, reason=reason)
             return
         self.start_trip(chosen, trip)
 
@@ -186,11 +203,9 @@ class Simulation:
         if plugged.size:
             soc[plugged] += self._charged_kwh(cars[plugged]) / f.battery_kwh
         moving = (state == TO_CHARGER).nonzero()[0]
-        for i in moving.tolist():
-            car = int(cars[i])
-            now = self.travel.where(f.leg[car])
-            lat[i], lon[i] = now.lat, now.lon
-            soc[i] -= now.distance_mi * f.kwh_per_mi / f.battery_kwh
+        if moving.size:
+            lat[moving], lon[moving], miles = self.travel.where_many(cars[moving], f.leg)
+            soc[moving] -= miles * f.kwh_per_mi / f.battery_kwh
         return lat, lon, soc
 
     def _charged_kwh(self, cars):
@@ -204,6 +219,8 @@ class Simulation:
     def start_trip(self, car: int, trip: int) -> None:
         """Interrupt any charging activity, mark the match, and start driving to the pickup."""
         f, d = self.fleet, self.demand
+        matched_from = f"matched_from_{STATE_NAMES[int(f.state[car])].lower()}"
+        self.counters[matched_from] = self.counters.get(matched_from, 0) + 1
         if f.state[car] >= TO_CHARGER:
             self.interrupt_charging(car)
         self.rec.trip_car[trip] = car
@@ -231,8 +248,13 @@ class Simulation:
             self._set_state(car, IDLE, trip)
             return
         self._set_state(car, WITH_PASSENGER, trip)
-        leg = self.travel.drive(car, "trip", (f.lat[car], f.lon[car]),
-                                (d.dropoff_lat[trip], d.dropoff_lon[trip]))
+        origin, dest = (f.lat[car], f.lon[car]), (d.dropoff_lat[trip], d.dropoff_lon[trip])
+        if d.recorded_s is not None and d.recorded_s[trip] == d.recorded_s[trip]:   # not NaN
+            leg = self.travel.drive_recorded(car, "trip", origin, dest,
+                                             float(d.recorded_mi[trip]),
+                                             float(d.recorded_s[trip]))
+        else:
+            leg = self.travel.drive(car, "trip", origin, dest)
         f.leg[car] = leg
         result = yield leg.done
         self._arrive(car, leg, result, trip)
@@ -263,10 +285,12 @@ class Simulation:
             return
         cars = cars[np.argsort(f.soc[cars], kind="stable")]   # the emptiest batteries first
         available = available_chargers(ch, cfg.alpha)
+        per_car = cfg.alpha_check == "per_car"
         while cars.size and available.any():
             # Choosing a station for more cars than there are free posts is mostly wasted work:
             # the rest are looked at again once these are placed.
-            take = int(min(cars.size, (ch.posts - ch.occupancy)[available].sum() + 1))
+            take = int(min(cars.size, (ch.posts - ch.occupancy)[available].sum() + 1)
+                       if per_car else cars.size)
             batch, cars = cars[:take], cars[take:]
             choice = self.policies.charger_choice.choose(f.lat[batch], f.lon[batch], ch,
                                                          available)
@@ -284,8 +308,11 @@ class Simulation:
                     cars = np.concatenate([batch[k:], cars])
                     break
                 self.drive_to_charger(car, charger)
-                free = ch.posts[charger] - ch.occupancy[charger]
-                available[charger] = free > cfg.alpha * ch.driving_to[charger]
+                if self._sent_now is not None:
+                    self._sent_now.append(car)
+                if per_car:
+                    free = ch.posts[charger] - ch.occupancy[charger]
+                    available[charger] = free > cfg.alpha * ch.driving_to[charger]
 
     def _nearest_reachable(self, cars: np.ndarray) -> np.ndarray:
         """For cars that cannot reach any available station: the nearest station if they can

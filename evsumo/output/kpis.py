@@ -15,11 +15,15 @@ TABLE = [
     ("avg_trip_time_min", "Average trip time", "min"),
     ("avg_trip_distance_mi", "Average trip distance", "mi"),
     ("avg_pickup_time_min", "Average pickup time", "min"),
-    ("avg_time_to_charger_min", "Average time to chargers", "min"),
-    ("trips_to_charger_per_car_per_hour", "Trips to charger per car per hour", ""),
+    ("avg_time_to_charger_min", "Average time to chargers (arrived)", "min"),
+    ("trips_to_charger_per_car_per_hour", "Trips to charger per car per hour (arrived)", ""),
     ("avg_soc", "Average SoC over time over cars", ""),
     ("service_level", "Service level", "%"),
     ("workload_served", "Workload served", "%"),
+    ("avg_time_to_charger_all_drives_min", "Time to chargers, every drive", "min"),
+    ("drives_to_charger_started_per_car_per_hour", "Drives to charger started per car-hour",
+     ""),
+    ("final_avg_soc", "Average SoC at the end", ""),
     ("p50_pickup_time_min", "Pickup time p50", "min"),
     ("p90_pickup_time_min", "Pickup time p90", "min"),
     ("avg_queue_wait_min", "Charger queue wait, mean", "min"),
@@ -52,6 +56,7 @@ def compute_kpis(trips: pd.DataFrame, legs: pd.DataFrame, sessions: pd.DataFrame
     pickup_min = trips["pickup_s"].to_numpy()[done] / 60.0
     to_charger = legs[legs["leg"] == "to_charger"]
     arrived = to_charger[to_charger["outcome"] == "arrived"]
+    car_hours = fleet_size * duration_h
     plugged = sessions[np.isfinite(sessions["plug_s"].to_numpy(float))]
     wait_min = (plugged["plug_s"] - plugged["arrive_s"]).to_numpy(float) / 60.0
     requested_mi = trips["requested_mi"].to_numpy()
@@ -60,8 +65,12 @@ def compute_kpis(trips: pd.DataFrame, legs: pd.DataFrame, sessions: pd.DataFrame
         "avg_trip_distance_mi": _mean(trips["drive_mi"].to_numpy()[done]),
         "avg_pickup_time_min": _mean(pickup_min),
         "avg_time_to_charger_min": _mean((arrived["end_s"] - arrived["start_s"]) / 60.0),
-        "trips_to_charger_per_car_per_hour": len(to_charger) / (fleet_size * duration_h),
+        "avg_time_to_charger_all_drives_min": _mean(
+            (to_charger["end_s"] - to_charger["start_s"]) / 60.0),
+        "trips_to_charger_per_car_per_hour": len(arrived) / car_hours,
+        "drives_to_charger_started_per_car_per_hour": len(to_charger) / car_hours,
         "avg_soc": _mean(samples["avg_soc"]),
+        "final_avg_soc": float(samples["avg_soc"].iloc[-1]) if len(samples) else float("nan"),
         "service_level": float(done.mean()) * 100.0,
         "workload_served": float(requested_mi[done].sum() / requested_mi.sum()) * 100.0,
         "p50_pickup_time_min": _pct(pickup_min, 50),

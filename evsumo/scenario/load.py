@@ -14,6 +14,7 @@ import tomli_w
 
 from evsumo.errors import EvsumoError
 from evsumo.scenario.model import SECTIONS, Scenario
+from evsumo.scenario.presets import apply_preset
 
 
 def _coerce(where: str, hint, value):
@@ -97,6 +98,9 @@ def _cross_checks(s: Scenario) -> None:
     if any(not (0 <= c <= 1) or not (0 <= h < 24) for h, c in sched):
         raise EvsumoError("scenario key charging.schedule: hours in [0, 24), values in [0, 1]")
     _check_policy_names(s)
+    if s.travel.trip_legs == "recorded" and s.travel.model != "teleport":
+        raise EvsumoError("scenario key travel.trip_legs: 'recorded' needs travel.model = "
+                          "'teleport' (SUMO drives the trip leg on the network)")
     if s.fleet.placement == "file" and not s.fleet.placement_file:
         raise EvsumoError("scenario key fleet.placement_file: required when placement = 'file'")
     if s.chargers.placement == "file" and not s.chargers.file:
@@ -146,7 +150,7 @@ def scenario_from_dict(data: dict, overrides: typing.Iterable[str] = (),
             if not isinstance(target, dict):
                 raise EvsumoError(f"override {text!r}: {part} is not a section")
         target[path[-1]] = value
-    scenario = _build(Scenario, data, "")
+    scenario = _build(Scenario, apply_preset(data), "")
     if data_dir is None and os.environ.get("EVSUMO_DATA"):
         data_dir = Path(os.environ["EVSUMO_DATA"])
     scenario = dataclasses.replace(scenario, base_dir=Path(base_dir), data_dir=data_dir)

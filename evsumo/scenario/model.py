@@ -50,7 +50,8 @@ class FleetSection:
     placement: str = _f("pickups", "initial positions: random pickup points of the demand, "
                         "uniform in the demand bounds, or from `placement_file`",
                         choices=("pickups", "uniform", "file"))
-    placement_file: str = _f("", "CSV/Parquet with lat, lon columns (placement = 'file')")
+    placement_file: str = _f("", "CSV/Parquet with lat, lon columns (placement = 'file'); "
+                             "a `soc` column there sets the initial SoC instead of the draw")
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,13 @@ class ChargerSection:
     count: int = _f(20, "number of charging stations", AT_LEAST_ONE)
     posts: int = _f(4, "charging posts per station", AT_LEAST_ONE)
     placement: str = _f("pickups", "sites: random pickup points within `percentile_bounds`, "
-                        "uniform in the demand bounds, or from `file`",
-                        choices=("pickups", "uniform", "file"))
+                        "uniform in the demand bounds, uniform_near_pickups (uniform over the "
+                        "pickups' bounding box, keeping points within `near_pickup_min` of a "
+                        "pickup), or from `file`",
+                        choices=("pickups", "uniform", "uniform_near_pickups", "file"))
+    near_pickup_min: float = _f(2.0, "uniform_near_pickups: a site is kept if some pickup is "
+                                "within this many minutes (straight-line Manhattan distance at "
+                                "travel.speed_mph)", POSITIVE)
     percentile_bounds: tuple[float, float] = _f(
         (5.0, 95.0), "latitude/longitude percentile window for pickup-based sites", PERCENTILES)
     file: str = _f("", "CSV/Parquet with lat, lon (and optional posts) columns")
@@ -85,7 +91,11 @@ class MatchingSection:
     adaptive_max_d: int = _f(50, "adaptive_d: upper limit of d", AT_LEAST_ONE)
     reserve: str = _f("nearest_charger", "energy kept after drop-off: enough to reach the "
                       "charger nearest the drop-off, or none", choices=("nearest_charger", "none"))
+    reserve_factor: float = _f(1.0, "the reserve is this many times the miles to the charger "
+                               "nearest the drop-off", NON_NEGATIVE)
     min_soc: float = _f(0.0, "SoC that must remain after the trip and the reserve", FRACTION)
+    max_pickup_min: float = _f(0.0, "a car whose estimated pickup takes longer than this many "
+                               "minutes is not matched (0: no limit)", NON_NEGATIVE)
 
 
 @dataclass(frozen=True)
@@ -102,6 +112,11 @@ class ChargingSection:
         "hour until the next; the first hour must be 0")
     alpha: float = _f(1.0, "charger availability: free posts > alpha × cars driving there",
                       FRACTION)
+    alpha_check: str = _f("per_car", "when the alpha rule is evaluated: per_car (again after "
+                          "each car sent to a station) or per_arrival (once per request, before "
+                          "any car is sent)", choices=("per_car", "per_arrival"))
+    snapshot: bool = _f(False, "matching sees the fleet as it was before this arrival's "
+                        "charging decision: a car just sent to a charger is still available")
     charger_choice: str = _f("closest_available", "closest_available, power_of_d, or a "
                              "registered name")
     charger_d: int = _f(3, "power_of_d charger choice: chargers considered", AT_LEAST_ONE)
@@ -120,6 +135,10 @@ class TravelSection:
     speed_mph: float = _f(11.21, "average speed (TLC 2024 taxis: 11.21 mph)", POSITIVE)
     calibration: str = _f("", "file from `evsumo data calibrate`; sets correction_factor and "
                           "speed_mph")
+    trip_legs: str = _f("model", "passenger leg: model (the travel model drives it) or "
+                        "recorded (the trip table's trip_duration_s truncated to whole minutes "
+                        "and trip_distance_mi, where present; teleport only)",
+                        choices=("model", "recorded"))
 
 
 @dataclass(frozen=True)
@@ -171,6 +190,9 @@ class OutputSection:
 @dataclass(frozen=True)
 class Scenario:
     name: str = _f("scenario", "scenario name (used for the run folder)")
+    preset: str = _f("", "a named set of defaults for the keys below: \"\" (evsumo's) or "
+                     "paper (the paper authors' code; docs/model.md, Paper mode)",
+                     choices=("", "paper"))
     start: datetime = _f(datetime(2024, 5, 1), "start, local New York time (ISO 8601)")
     duration_h: float = _f(4.0, "simulated hours of arrivals", POSITIVE)
     seed: int = _f(1, "seed of every random draw (demand, placement, fractional d, SUMO)",

@@ -6,17 +6,21 @@ Positions are WGS84 ``(lat, lon)`` everywhere in the engine. A model that needs 
 A drive is a :class:`Leg`: the engine yields ``leg.done`` and receives a :class:`LegResult`
 when the car arrives; :meth:`TravelModel.interrupt` stops a leg early (a car driving to a
 charger is dispatched) and tells where the car is and how far it drove; :meth:`TravelModel.where`
-tells the same without stopping it (used to rank a car that is still driving).
+tells the same without stopping it (used to rank a car that is still driving), and
+:meth:`TravelModel.where_many` for many cars at once.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 import simpy
+
+from evsumo.errors import EvsumoError
 
 
 class LegResult(NamedTuple):
@@ -86,9 +90,24 @@ class TravelModel(ABC):
               dest: tuple[float, float]) -> Leg:
         """Start a drive now; ``leg.done`` succeeds with a :class:`LegResult` on arrival."""
 
+    def drive_recorded(self, car: int, kind: str, origin: tuple[float, float],
+                       dest: tuple[float, float], distance_mi: float, duration_s: float) -> Leg:
+        """Start a drive that takes a recorded distance and duration (``travel.trip_legs =
+        "recorded"``); models that drive on a network cannot."""
+        raise EvsumoError(f"travel model {self.name!r} cannot replay recorded trip legs "
+                          "(travel.trip_legs = 'recorded' needs the teleport model)")
+
     @abstractmethod
     def where(self, leg: Leg) -> LegResult:
         """Where the car of a running ``leg`` is now and how far it has driven; the leg goes on."""
+
+    def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`where` for several cars: ``(lat, lon, distance_mi)`` arrays, one entry per car
+        of ``cars``, each on its running leg ``legs[car]`` (the car's latest drive)."""
+        now = [self.where(legs[car]) for car in cars.tolist()]
+        return (np.array([r.lat for r in now], float), np.array([r.lon for r in now], float),
+                np.array([r.distance_mi for r in now], float))
 
     @abstractmethod
     def interrupt(self, leg: Leg) -> LegResult:

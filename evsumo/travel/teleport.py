@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import simpy
 
 from evsumo.geo import DISTANCES, SCALAR_DISTANCES
 from evsumo.travel.base import Leg, LegResult, TravelModel
+
+#: columns of the per-car table of the latest leg (for :meth:`TeleportTravel.where_many`)
+_START, _LAT0, _LON0, _LAT1, _LON1, _MI, _S = range(7)
 
 
 class TeleportTravel(TravelModel):
@@ -26,6 +31,7 @@ class TeleportTravel(TravelModel):
         self.speed_mph = float(speed_mph)
         self._seconds_per_mi = 3600.0 / self.speed_mph
         self.env: simpy.Environment | None = None
+        self._latest = np.zeros((0, 7))    # per car: its latest leg, so where_many is numpy
 
     def start(self, env: simpy.Environment, run_dir=None) -> None:
         self.env = env
@@ -37,9 +43,20 @@ class TeleportTravel(TravelModel):
     def drive(self, car: int, kind: str, origin: tuple[float, float],
               dest: tuple[float, float]) -> Leg:
         miles = self._distance_scalar(*origin, *dest) * self.correction_factor
-        seconds = miles * self._seconds_per_mi
+        return self._leg(car, kind, origin, dest, miles, miles * self._seconds_per_mi)
+
+    def drive_recorded(self, car: int, kind: str, origin: tuple[float, float],
+                       dest: tuple[float, float], distance_mi: float, duration_s: float) -> Leg:
+        return self._leg(car, kind, origin, dest, distance_mi, duration_s)
+
+    def _leg(self, car: int, kind: str, origin, dest, miles: float, seconds: float) -> Leg:
         result = LegResult(miles, seconds, dest[0], dest[1])
         done = self.env.timeout(seconds, value=result)
+        if car >= len(self._latest):
+            grown = np.zeros((max(2 * len(self._latest), car + 1), 7))
+            grown[:len(self._latest)] = self._latest
+            self._latest = grown
+        self._latest[car] = (self.env.now, origin[0], origin[1], dest[0], dest[1], miles, seconds)
         return Leg(car, kind, self.env.now, origin, dest, miles, seconds, done)
 
     def where(self, leg: Leg) -> LegResult:
@@ -48,6 +65,18 @@ class TeleportTravel(TravelModel):
         lat = leg.origin[0] + share * (leg.dest[0] - leg.origin[0])
         lon = leg.origin[1] + share * (leg.dest[1] - leg.origin[1])
         return LegResult(share * leg.estimate_mi, elapsed, lat, lon)
+
+    def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = self._latest[cars]
+        seconds = t[:, _S]
+        elapsed = self.env.now - t[:, _START]
+        share = np.ones(len(cars))
+        np.divide(elapsed, seconds, out=share, where=seconds > 0)
+        np.minimum(share, 1.0, out=share)
+        lat = t[:, _LAT0] + share * (t[:, _LAT1] - t[:, _LAT0])
+        lon = t[:, _LON0] + share * (t[:, _LON1] - t[:, _LON0])
+        return lat, lon, share * t[:, _MI]
 
     def interrupt(self, leg: Leg) -> LegResult:
         # a timeout cannot be cancelled; the engine stops waiting for it, which is enough

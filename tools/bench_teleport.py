@@ -5,6 +5,10 @@ demand at 52.2 requests/min), power-of-10, charge idle all the time, interruptio
 
     python tools/bench_teleport.py            # 1, 2 and 3 days, each in a fresh process
     python tools/bench_teleport.py --days 3   # one run
+    python tools/bench_teleport.py --days 3 --paper   # the same in paper mode (preset = "paper")
+
+Paper mode (docs/model.md) matches cars driving to a charger too and sends more of them, so it
+makes about twice the events; synthetic demand has no recorded legs, so trip legs are modelled.
 
 Growth: the wall time each extra simulated day adds (2 days − 1 day, 3 days − 2 days) and the
 trips it adds; linear = the same seconds per trip every day.
@@ -29,20 +33,22 @@ PAPER = [
 ]
 
 
-def one_run(days: float, plots: bool) -> dict:
+def one_run(days: float, plots: bool, paper_mode: bool = False) -> dict:
     """Run the paper-scale scenario for ``days`` in this process and return figures."""
     from evsumo.engine.run import run_scenario
     from evsumo.scenario import load_scenario
 
-    scenario = load_scenario(None, PAPER + [f"duration_h={24 * days}", "name='bench'",
-                                            f"output.plots={str(plots).lower()}"])
+    preset = ["preset='paper'"] if paper_mode else []
+    scenario = load_scenario(None, PAPER + preset + [f"duration_h={24 * days}", "name='bench'",
+                                                     f"output.plots={str(plots).lower()}"])
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         result = run_scenario(scenario, out=out)
         wall = time.perf_counter() - t0
     k = result.kpis
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    return {"days": days, "wall_s": round(wall, 2), "sim_wall_s": round(k["wall_s"], 2),
+    return {"days": days, "paper_mode": paper_mode, "wall_s": round(wall, 2),
+            "sim_wall_s": round(k["wall_s"], 2),
             "requests": k["requests"], "events": k["events"],
             "events_per_s": round(k["events"] / wall), "trips_per_s": round(k["requests"] / wall),
             "peak_rss_mb": round(peak_mb), "service_level": round(k["service_level"], 2),
@@ -53,13 +59,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--days", type=float, help="one run of this many days (in-process)")
     parser.add_argument("--plots", action="store_true", help="also write the PNG plots")
+    parser.add_argument("--paper", action="store_true", help="paper mode (preset = 'paper')")
     args = parser.parse_args()
     if args.days:
-        print(json.dumps(one_run(args.days, args.plots)))
+        print(json.dumps(one_run(args.days, args.plots, args.paper)))
         return
     rows = []
+    flags = (["--plots"] if args.plots else []) + (["--paper"] if args.paper else [])
     for days in (1, 2, 3):
-        cmd = [sys.executable, __file__, "--days", str(days)] + (["--plots"] if args.plots else [])
+        cmd = [sys.executable, __file__, "--days", str(days)] + flags
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(json.dumps(rows[-1]))

@@ -1,14 +1,17 @@
-"""Run ``scenarios/paper/`` in teleport mode and print Tables 3 and 4 beside the paper's figures.
+"""Run ``scenarios/paper/`` (paper mode, teleport) with several seeds and print Tables 3 and 4
+beside the paper's figures: mean ± std over the seeds, the paper's value and the gap per cell.
 
 Usage::
 
-    EVSUMO_DATA=/work/shared/data python tools/reproduce_paper.py [--jobs 2] [--out runs/paper]
-    python tools/reproduce_paper.py --collect --out runs/paper   # re-print from finished runs
-    python tools/reproduce_paper.py --out runs/paper_fleet2101 \
-        --set fleet.size_from_demand=false --set fleet.size=2101    # the paper's fleet size
+    python tools/reproduce_paper.py [--seeds 3] [--jobs 2] [--out runs/paper]   # EVSUMO_DATA set
+    python tools/reproduce_paper.py --collect --out runs/paper    # re-print from finished runs
+    python tools/reproduce_paper.py --only table4_2_closest --seeds 1 --set duration_h=2
 
-Each scenario becomes ``<out>/<name>/`` (a normal run folder). The tables are printed as
-Markdown and written to ``<out>/tables.md`` and ``<out>/tables.csv``.
+Each run is an ordinary run folder ``<out>/<scenario>/seed<k>/`` (seeds 1..N). The tool is
+resumable: a run whose ``kpis.json`` exists (and is not partial) is not run again, so an
+interrupted reproduction goes on where it stopped; remove a folder to redo it. ``--set``
+overrides go into every run; runs made with other overrides are not told apart, so use another
+``--out`` for them. The tables are written to ``<out>/tables.md`` and ``<out>/tables.csv``.
 """
 
 from __future__ import annotations
@@ -18,14 +21,16 @@ import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from itertools import combinations
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios" / "paper"
 
-#: KPI keys of the paper's tables, with their column labels.
+#: KPI keys of the paper's tables, with their column labels (the paper's definitions).
 METRICS = [
     ("avg_pickup_time_min", "pickup min"),
     ("avg_time_to_charger_min", "to charger min"),
@@ -51,84 +56,124 @@ PAPER = {
 }
 
 
-def run_one(path: str, out: str, overrides: tuple[str, ...] = ()) -> tuple[str, dict, float]:
-    """Run one paper scenario in teleport mode into ``out``; returns (name, kpis, wall s)."""
+def run_dir(out: Path, name: str, seed: int) -> Path:
+    """The run folder of one scenario and seed."""
+    return out / name / f"seed{seed}"
+
+
+def finished(folder: Path) -> dict | None:
+    """The KPIs of a complete run in ``folder``, or None (absent or partial)."""
+    path = folder / "kpis.json"
+    if not path.exists():
+        return None
+    kpis = json.loads(path.read_text())
+    return None if kpis.get("partial") else kpis
+
+
+def run_one(name: str, seed: int, out: str, overrides: tuple[str, ...] = ()
+            ) -> tuple[str, int, dict, float]:
+    """Run one paper scenario with ``seed`` in teleport mode into ``out``."""
     from evsumo.engine.run import run_scenario
     from evsumo.scenario import load_scenario
 
-    scenario = load_scenario(path, ["travel.model='teleport'", "output.progress=false",
-                                    *overrides])
-    result = run_scenario(scenario, out=out, progress=False)
-    return scenario.name, result.kpis, result.wall_s
+    scenario = load_scenario(SCENARIOS / f"{name}.toml",
+                             ["travel.model='teleport'", "output.progress=false",
+                              f"seed={seed}", *overrides])
+    result = run_scenario(scenario, out=out, progress=False, overwrite=True)
+    return name, seed, result.kpis, result.wall_s
 
 
-def collect(out: Path) -> dict[str, dict]:
-    """KPIs of the finished runs under ``out``, by scenario name."""
+def collect(out: Path, seeds: int) -> dict[str, list[dict]]:
+    """KPIs of the finished runs under ``out`` (seeds 1..``seeds``), by scenario name."""
     found = {}
     for name in PAPER:
-        path = out / name / "kpis.json"
-        if path.exists():
-            found[name] = json.loads(path.read_text())
+        runs = [k for s in range(1, seeds + 1) if (k := finished(run_dir(out, name, s)))]
+        if runs:
+            found[name] = runs
     return found
 
 
-def comparison(kpis: dict[str, dict]) -> pd.DataFrame:
-    """One row per (scenario, metric): ours, the paper's and the difference."""
+def comparison(kpis: dict[str, list[dict]]) -> pd.DataFrame:
+    """One row per (scenario, metric): mean and std over the seeds, the paper's value, the gap."""
     rows = []
     for name, (table, label, paper) in PAPER.items():
-        ours = kpis.get(name)
+        runs = kpis.get(name, [])
         for (key, metric), ref in zip(METRICS, paper, strict=True):
-            value = float(ours[key]) if ours is not None else float("nan")
+            values = np.array([float(r[key]) for r in runs if r.get(key) is not None])
+            mean = float(values.mean()) if values.size else float("nan")
+            std = float(values.std(ddof=1)) if values.size > 1 else float("nan")
             rows.append({"table": table, "scenario": name, "policy": label, "metric": metric,
-                         "ours": value, "paper": ref, "diff": value - ref})
+                         "seeds": int(values.size), "mean": mean, "std": std, "paper": ref,
+                         "gap": mean - ref})
     return pd.DataFrame(rows)
 
 
-def markdown(df: pd.DataFrame, kpis: dict[str, dict]) -> str:
-    """Tables 3 and 4 as Markdown: each cell 'ours (paper, ±diff)'."""
+def orderings(df: pd.DataFrame) -> list[str]:
+    """Per table and metric: how many pairs of policies our means order as the paper does."""
+    lines = []
+    for (table, metric), part in df.groupby(["table", "metric"], sort=False):
+        part = part[np.isfinite(part["mean"])]
+        pairs = list(combinations(part.itertuples(), 2))
+        if not pairs:
+            continue
+        same = sum(np.sign(a.mean - b.mean) == np.sign(a.paper - b.paper) for a, b in pairs)
+        lines.append(f"- Table {table}, {metric}: {same} of {len(pairs)} pairs ordered as in "
+                     "the paper")
+    return lines
+
+
+def markdown(df: pd.DataFrame) -> str:
+    """Tables 3 and 4 as Markdown: each cell 'mean ± std (paper, gap)'."""
     lines = []
     for table, title in [("3", "Table 3 (67 chargers)"), ("4", "Table 4 (270 chargers)")]:
         part = df[df["table"] == table]
         lines += [f"### {title}", "",
-                  "| policy | " + " | ".join(m for _, m in METRICS) + " | fleet | requests |",
-                  "|---" * (len(METRICS) + 3) + "|"]
-        for name, rows in part.groupby("scenario", sort=False):
+                  "| policy | " + " | ".join(m for _, m in METRICS) + " | seeds |",
+                  "|---" * (len(METRICS) + 2) + "|"]
+        for _, rows in part.groupby("scenario", sort=False):
             cells = []
-            for _, r in rows.iterrows():
-                cells.append(f"{r.ours:.2f} ({r.paper:.2f}, {r['diff']:+.2f})")
-            k = kpis.get(name, {})
+            for r in rows.itertuples():
+                spread = f" ± {r.std:.2f}" if np.isfinite(r.std) else ""
+                cells.append(f"{r.mean:.2f}{spread} ({r.paper:.2f}, {r.gap:+.2f})")
             lines.append(f"| {rows.policy.iloc[0]} | " + " | ".join(cells)
-                         + f" | {k.get('fleet_size', '-')} | {k.get('requests', '-')} |")
+                         + f" | {rows.seeds.max()} |")
         lines.append("")
-    lines.append("Cells: ours (paper, ours − paper).")
+    lines.append("Cells: ours as mean ± std over the seeds (paper, ours − paper).")
+    lines += ["", "Orderings (pairs of policies whose order matches the paper's):", ""]
+    lines += orderings(df)
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run (or just collect) the paper scenarios and print the comparison tables."""
+    """Run the missing paper runs (or just collect) and print the comparison tables."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "paper")
+    ap.add_argument("--seeds", type=int, default=3, help="seeds per column, 1..N (default 3)")
     ap.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
     ap.add_argument("--collect", action="store_true", help="only print from finished runs")
     ap.add_argument("--only", nargs="*", default=None, help="scenario names to run")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="scenario override for every run (repeatable)")
     args = ap.parse_args(argv)
+    unknown = sorted(set(args.only or ()) - set(PAPER))
+    if unknown:
+        ap.error(f"unknown scenario(s) {', '.join(unknown)} (known: {', '.join(PAPER)})")
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.collect:
-        names = args.only or list(PAPER)
+        todo = [(n, s) for n in (args.only or list(PAPER)) for s in range(1, args.seeds + 1)
+                if finished(run_dir(args.out, n, s)) is None]
+        print(f"{len(todo)} run(s) to do", file=sys.stderr, flush=True)
         started = time.perf_counter()
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            futures = {pool.submit(run_one, str(SCENARIOS / f"{n}.toml"), str(args.out / n),
-                                   tuple(args.set)): n for n in names}
+            futures = [pool.submit(run_one, n, s, str(run_dir(args.out, n, s)), tuple(args.set))
+                       for n, s in todo]
             for fut in as_completed(futures):
-                name, kpis, wall = fut.result()
-                print(f"{name}: {wall:.0f} s wall, service {kpis['service_level']:.2f}%",
-                      file=sys.stderr, flush=True)
+                name, seed, kpis, wall = fut.result()
+                print(f"{name} seed {seed}: {wall:.0f} s wall, service "
+                      f"{kpis['service_level']:.2f}%", file=sys.stderr, flush=True)
         print(f"all runs: {time.perf_counter() - started:.0f} s wall", file=sys.stderr)
-    kpis = collect(args.out)
-    df = comparison(kpis)
-    text = markdown(df, kpis)
+    df = comparison(collect(args.out, args.seeds))
+    text = markdown(df)
     df.to_csv(args.out / "tables.csv", index=False)
     (args.out / "tables.md").write_text(text + "\n")
     print(text)

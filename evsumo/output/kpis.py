@@ -63,6 +63,8 @@ def compute_kpis(trips: pd.DataFrame, legs: pd.DataFrame, sessions: pd.DataFrame
     return {
         "avg_trip_time_min": _mean(trips["drive_s"].to_numpy()[done] / 60.0),
         "avg_trip_distance_mi": _mean(trips["drive_mi"].to_numpy()[done]),
+        "avg_requested_trip_time_min": _mean(trips["requested_s"].to_numpy() / 60.0),
+        "avg_requested_trip_distance_mi": _mean(requested_mi),
         "avg_pickup_time_min": _mean(pickup_min),
         "avg_time_to_charger_min": _mean((arrived["end_s"] - arrived["start_s"]) / 60.0),
         "avg_time_to_charger_all_drives_min": _mean(

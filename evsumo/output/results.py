@@ -18,6 +18,8 @@ def trip_table(sim, trips: pd.DataFrame) -> pd.DataFrame:
     d, rec = sim.demand, sim.rec
     names = {int(s): s.name for s in TripState}
     _, requested_s = sim.travel.estimate(d.pickup_lat, d.pickup_lon, d.dropoff_lat, d.dropoff_lon)
+    if d.recorded_s is not None:
+        requested_s = np.where(np.isfinite(d.recorded_s), d.recorded_s, requested_s)
     out = trips.copy()
     out["state"] = rec.trip_state
     out["outcome"] = pd.Categorical([names.get(int(s), "NONE") for s in rec.trip_state])

@@ -21,9 +21,9 @@ class PresetRule(NamedTuple):
 #: text where it says the same). docs/model.md, "Paper mode", lists them with the quotes.
 PAPER = (
     PresetRule("matching.available", "idle_charging_waiting_driving",
-               "authors' default IDLE_CHARGING_DRIVING_TO_CHARGER; paper §7.1: \"the system "
-               "considers not only the idle vehicles, but also those driving to chargers, "
-               "charging, and waiting for chargers\""),
+               "authors' default IDLE_CHARGING_DRIVING_TO_CHARGER; paper §7 (Table 3): "
+               "\"the system considers not only the idle vehicles, but also those driving to "
+               "chargers, charging, and waiting for chargers\""),
     PresetRule("matching.max_pickup_min", 45.0, "authors' constant pickup threshold, 45 min"),
     PresetRule("matching.reserve_factor", 1.5,
                "authors' SoC feasibility: 1.5 × the miles to the nearest station"),
@@ -42,7 +42,7 @@ PAPER = (
     PresetRule("fleet.initial_soc_max", 0.9, "authors' code: initial SoC uniform in [0.7, 0.9]"),
     PresetRule("chargers.placement", "uniform_near_pickups",
                "authors' code: uniform over the pickup area, rejecting points farther than "
-               "2 min of straight-line Manhattan driving from every pickup; paper §6: \"chosen "
+               "2 min of straight-line Manhattan driving from every pickup; paper §6.2: \"chosen "
                "randomly and uniformly across the NYC range\""),
 )
 

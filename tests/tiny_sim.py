@@ -38,8 +38,10 @@ def trip_frame(rows: Sequence[tuple[float, float, float, float, float]]) -> pd.D
 
 def tiny_sim(cars: Sequence[tuple[float, float, float]], stations: Sequence[tuple[float, float]],
              trips: Sequence[tuple[float, float, float, float, float]] = (),
-             overrides: Iterable[str] = (), posts: int = 1) -> Simulation:
-    """A Simulation over ``cars`` ``(lat, lon, soc)``, ``stations`` ``(lat, lon)`` and trips.
+             overrides: Iterable[str] = (), posts: int = 1,
+             records: Sequence[tuple[float, float]] = ()) -> Simulation:
+    """A Simulation over ``cars`` ``(lat, lon, soc)``, ``stations`` ``(lat, lon)`` and trips
+    (with ``records``, one recorded ``(trip_distance_mi, trip_duration_s)`` per trip).
 
     The scenario defaults apply, with correction factor 1 unless overridden, so leg miles are
     Haversine miles; ``overrides`` are ``section.key=value`` strings as on the command line.
@@ -57,7 +59,11 @@ def tiny_sim(cars: Sequence[tuple[float, float, float]], stations: Sequence[tupl
     p = 1 if t.distance == "manhattan" else 2
     chargers = Chargers(s_lat, s_lon, np.full(len(s_lat), posts), lat_ref=LAT0, minkowski_p=p)
     table = trip_frame(trips or [(0.0, LAT0, LON0, LAT0 + 0.01, LON0)])
-    demand = setup.demand_arrays(table, travel, chargers)
+    if records:
+        table["trip_distance_mi"], table["trip_duration_s"] = zip(*records, strict=True)
+    m = scenario.matching
+    demand = setup.demand_arrays(table, travel, chargers, m.reserve, m.reserve_factor,
+                                 scenario.travel.trip_legs)
     rng = setup.rng_streams(scenario.seed)
     policies = setup.build_policies(scenario, rng["matching"])
     return Simulation(scenario, env, fleet, chargers, demand, travel, policies,

@@ -38,8 +38,8 @@ PAPER = (
                "duration (whole minutes) and distance; teleport only (SUMO keeps 'model')"),
     PresetRule("fleet.battery_kwh", 51.75,
                "authors' code (Tesla Model 3, 51.75 kWh usable; the paper's text says 51.25)"),
-    PresetRule("fleet.initial_soc_min", 0.7, "authors' code: initial SoC uniform in [0.7, 0.9]"),
-    PresetRule("fleet.initial_soc_max", 0.9, "authors' code: initial SoC uniform in [0.7, 0.9]"),
+    PresetRule("fleet.initial_soc_max", 0.9, "authors' code: initial SoC uniform in [0.7, 0.9] "
+               "(the lower end is evsumo's default already)"),
     PresetRule("chargers.placement", "uniform_near_pickups",
                "authors' code: uniform over the pickup area, rejecting points farther than "
                "2 min of straight-line Manhattan driving from every pickup; paper §6.2: \"chosen "

@@ -335,18 +335,18 @@ class Simulation:
         leg = self.travel.drive(car, "to_charger", (f.lat[car], f.lon[car]),
                                 (ch.lat[charger], ch.lon[charger]))
         f.leg[car] = leg
-        f.process[car] = self.env.process(self._drive_to_charger(car, charger, leg))
+        # A callback, not a SimPy process: no process start-up and no Interrupt thrown when the
+        # drive is interrupted (paper mode interrupts most drives); a stopped leg is ignored.
+        leg.done.callbacks.append(
+            lambda event: self._arrive_at_charger(car, charger, leg, event.value))
 
-    def _drive_to_charger(self, car: int, charger: int, leg):
-        try:
-            result = yield leg.done
-        except simpy.Interrupt:
-            return
+    def _arrive_at_charger(self, car: int, charger: int, leg, result) -> None:
         f, ch = self.fleet, self.chargers
+        if f.leg[car] is not leg:
+            return        # interrupted: Algorithm 4 ended this drive at the time
         self._arrive(car, leg, result, charger=charger)
         ch.driving_to[charger] -= 1
         self._charging_stale = True
-        f.process[car] = None
         if result.failed:
             f.charger[car] = -1
             self._set_state(car, IDLE, charger=charger)
@@ -411,8 +411,6 @@ class Simulation:
             self._arrive(car, leg, result, charger=charger, outcome="interrupted")
             ch.driving_to[charger] -= 1
             self._charging_stale = True
-            f.process[car].interrupt()
-            f.process[car] = None
             f.charger[car] = -1
         elif state == WAITING:
             ch.queue[charger].remove(car)

@@ -10,8 +10,8 @@ import simpy
 from evsumo.geo import DISTANCES, SCALAR_DISTANCES
 from evsumo.travel.base import Leg, LegResult, TravelModel
 
-#: columns of the per-car table of the latest leg (for :meth:`TeleportTravel.where_many`)
-_START, _LAT0, _LON0, _LAT1, _LON1, _MI, _S = range(7)
+#: rows of the per-car table of the latest leg (for :meth:`TeleportTravel.where_many`)
+_START, _LAT0, _LON0, _DLAT, _DLON, _MI, _S = range(7)
 
 
 class TeleportTravel(TravelModel):
@@ -31,7 +31,7 @@ class TeleportTravel(TravelModel):
         self.speed_mph = float(speed_mph)
         self._seconds_per_mi = 3600.0 / self.speed_mph
         self.env: simpy.Environment | None = None
-        self._latest = np.zeros((0, 7))    # per car: its latest leg, so where_many is numpy
+        self._latest = np.zeros((7, 0))    # per car (column): its latest leg, for where_many
 
     def start(self, env: simpy.Environment, run_dir=None) -> None:
         self.env = env
@@ -52,11 +52,13 @@ class TeleportTravel(TravelModel):
     def _leg(self, car: int, kind: str, origin, dest, miles: float, seconds: float) -> Leg:
         result = LegResult(miles, seconds, dest[0], dest[1])
         done = self.env.timeout(seconds, value=result)
-        if car >= len(self._latest):
-            grown = np.zeros((max(2 * len(self._latest), car + 1), 7))
-            grown[:len(self._latest)] = self._latest
+        n = self._latest.shape[1]
+        if car >= n:
+            grown = np.zeros((7, max(2 * n, car + 1)))
+            grown[:, :n] = self._latest
             self._latest = grown
-        self._latest[car] = (self.env.now, origin[0], origin[1], dest[0], dest[1], miles, seconds)
+        self._latest[:, car] = (self.env.now, origin[0], origin[1], dest[0] - origin[0],
+                                dest[1] - origin[1], miles, seconds)
         return Leg(car, kind, self.env.now, origin, dest, miles, seconds, done)
 
     def where(self, leg: Leg) -> LegResult:
@@ -68,15 +70,12 @@ class TeleportTravel(TravelModel):
 
     def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None]
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        t = self._latest[cars]
-        seconds = t[:, _S]
-        elapsed = self.env.now - t[:, _START]
+        t = self._latest[:, cars]
+        seconds = t[_S]
         share = np.ones(len(cars))
-        np.divide(elapsed, seconds, out=share, where=seconds > 0)
+        np.divide(self.env.now - t[_START], seconds, out=share, where=seconds > 0)
         np.minimum(share, 1.0, out=share)
-        lat = t[:, _LAT0] + share * (t[:, _LAT1] - t[:, _LAT0])
-        lon = t[:, _LON0] + share * (t[:, _LON1] - t[:, _LON0])
-        return lat, lon, share * t[:, _MI]
+        return t[_LAT0] + share * t[_DLAT], t[_LON0] + share * t[_DLON], share * t[_MI]
 
     def interrupt(self, leg: Leg) -> LegResult:
         # a timeout cannot be cancelled; the engine stops waiting for it, which is enough

@@ -133,6 +133,9 @@ def markdown(df: pd.DataFrame) -> str:
         for _, rows in part.groupby("scenario", sort=False):
             cells = []
             for r in rows.itertuples():
+                if not np.isfinite(r.mean):
+                    cells.append(f"– ({r.paper:.2f})")
+                    continue
                 spread = f" ± {r.std:.2f}" if np.isfinite(r.std) else ""
                 cells.append(f"{r.mean:.2f}{spread} ({r.paper:.2f}, {r.gap:+.2f})")
             lines.append(f"| {rows.policy.iloc[0]} | " + " | ".join(cells)

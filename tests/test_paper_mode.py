@@ -135,3 +135,13 @@ def test_teleport_where_many_is_where_for_each_car():
     slow = TravelModel.where_many(travel, cars, legs)
     for a, b in zip(fast, slow, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_paper_scenario_written_to_the_run_folder_loads_back_equal(tmp_path):
+    from evsumo.scenario.load import load_scenario, write_scenario
+
+    scenario = scenario_from_dict({"preset": "paper", "charging": {"alpha": 1.0}})
+    write_scenario(scenario, tmp_path / "s.toml")
+    again = load_scenario(tmp_path / "s.toml")
+    assert again.matching == scenario.matching and again.charging == scenario.charging
+    assert again.travel == scenario.travel and again.preset == "paper"

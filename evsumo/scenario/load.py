@@ -18,6 +18,7 @@ import tomli_w
 from evsumo.errors import EvsumoError
 from evsumo.region import Region, check_in_region
 from evsumo.scenario.model import SECTIONS, Scenario
+from evsumo.scenario.presets import apply_preset
 
 NEW_YORK = ZoneInfo("America/New_York")
 #: limits on what a scenario asks for (docs/scenario.md, "Validation")
@@ -124,6 +125,9 @@ def _cross_checks(s: Scenario) -> None:
     _check_policy_names(s)
     _check_sizes(s)
     _check_synthetic_bounds(s)
+    if s.travel.trip_legs == "recorded" and s.travel.model != "teleport":
+        raise EvsumoError("scenario key travel.trip_legs: 'recorded' needs travel.model = "
+                          "'teleport' (SUMO drives the trip leg on the network)")
     if s.fleet.placement == "file" and not s.fleet.placement_file:
         raise EvsumoError("scenario key fleet.placement_file: required when placement = 'file'")
     if s.chargers.placement == "file" and not s.chargers.file:
@@ -213,7 +217,7 @@ def scenario_from_dict(data: dict, overrides: typing.Iterable[str] = (),
             if not isinstance(target, dict):
                 raise EvsumoError(f"override {text!r}: {part} is not a section")
         target[path[-1]] = value
-    scenario = _build(Scenario, data, "")
+    scenario = _build(Scenario, apply_preset(data), "")
     if data_dir is None and os.environ.get("EVSUMO_DATA"):
         data_dir = Path(os.environ["EVSUMO_DATA"])
     scenario = dataclasses.replace(scenario, base_dir=Path(base_dir), data_dir=data_dir)

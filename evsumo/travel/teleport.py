@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import simpy
 
 from evsumo.geo import DISTANCES, SCALAR_DISTANCES
 from evsumo.region import Region
 from evsumo.travel.base import Leg, LegResult, TravelModel
+
+#: rows of the per-car table of the latest leg (for :meth:`TeleportTravel.where_many`)
+_START, _LAT0, _LON0, _DLAT, _DLON, _MI, _S = range(7)
 
 
 class TeleportTravel(TravelModel):
@@ -28,6 +33,7 @@ class TeleportTravel(TravelModel):
         self.speed_mph = float(speed_mph)
         self._seconds_per_mi = 3600.0 / self.speed_mph
         self.env: simpy.Environment | None = None
+        self._latest = np.zeros((7, 0))    # per car (column): its latest leg, for where_many
 
     def start(self, env: simpy.Environment, run_dir=None) -> None:
         self.env = env
@@ -39,9 +45,22 @@ class TeleportTravel(TravelModel):
     def drive(self, car: int, kind: str, origin: tuple[float, float],
               dest: tuple[float, float]) -> Leg:
         miles = self._distance_scalar(*origin, *dest) * self.correction_factor
-        seconds = miles * self._seconds_per_mi
+        return self._leg(car, kind, origin, dest, miles, miles * self._seconds_per_mi)
+
+    def drive_recorded(self, car: int, kind: str, origin: tuple[float, float],
+                       dest: tuple[float, float], distance_mi: float, duration_s: float) -> Leg:
+        return self._leg(car, kind, origin, dest, distance_mi, duration_s)
+
+    def _leg(self, car: int, kind: str, origin, dest, miles: float, seconds: float) -> Leg:
         result = LegResult(miles, seconds, dest[0], dest[1])
         done = self.env.timeout(seconds, value=result)
+        n = self._latest.shape[1]
+        if car >= n:
+            grown = np.zeros((7, max(2 * n, car + 1)))
+            grown[:, :n] = self._latest
+            self._latest = grown
+        self._latest[:, car] = (self.env.now, origin[0], origin[1], dest[0] - origin[0],
+                                dest[1] - origin[1], miles, seconds)
         return Leg(car, kind, self.env.now, origin, dest, miles, seconds, done)
 
     def where(self, leg: Leg) -> LegResult:
@@ -50,6 +69,15 @@ class TeleportTravel(TravelModel):
         lat = leg.origin[0] + share * (leg.dest[0] - leg.origin[0])
         lon = leg.origin[1] + share * (leg.dest[1] - leg.origin[1])
         return LegResult(share * leg.estimate_mi, elapsed, lat, lon)
+
+    def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = self._latest[:, cars]
+        seconds = t[_S]
+        share = np.ones(len(cars))
+        np.divide(self.env.now - t[_START], seconds, out=share, where=seconds > 0)
+        np.minimum(share, 1.0, out=share)
+        return t[_LAT0] + share * t[_DLAT], t[_LON0] + share * t[_DLON], share * t[_MI]
 
     def interrupt(self, leg: Leg) -> LegResult:
         # a timeout cannot be cancelled; the engine stops waiting for it, which is enough

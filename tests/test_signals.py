@@ -4,6 +4,7 @@ exit 130 / 143), in teleport and in SUMO mode."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import subprocess
@@ -28,10 +29,11 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def interrupt_run(argv: list[str], sig: int, cwd: Path, minutes: int = 5) -> tuple[int, str]:
+def interrupt_run(argv: list[str], sig: int, cwd: Path, minutes: int = 5,
+                  env: dict[str, str] | None = None) -> tuple[int, str]:
     """Start ``evsumo`` with ``argv``, send ``sig`` once its progress bar shows ``minutes``
     simulated minutes, and return its exit code and stderr."""
-    proc = subprocess.Popen([sys.executable, "-m", "evsumo", *argv], cwd=cwd,
+    proc = subprocess.Popen([sys.executable, "-m", "evsumo", *argv], cwd=cwd, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             preexec_fn=_default_sigint)
     err = bytearray()
@@ -96,11 +98,14 @@ def test_sumo_run_terminated_keeps_partial_results(tmp_path):
         '[demand]\nsource = "synthetic"\nrate_per_min = 2.0\n'
         'bounds = [40.7505, 40.7620, -73.9885, -73.9740]\n[output]\nplots = false\n')
     out = tmp_path / "run"
+    tmp = tmp_path / "tmp"        # SUMO's working folder (evsumo-sumo-*) is made under TMPDIR
+    tmp.mkdir()
     got, err = interrupt_run(["run", str(scenario), "--out", str(out)], signal.SIGTERM,
-                             tmp_path, minutes=10)
+                             tmp_path, minutes=10, env={**os.environ, "TMPDIR": str(tmp)})
     assert got == 143, err[-2000:]
     kpis = assert_partial_run(out, err, 12)
     assert kpis["travel_model"] == "sumo" and (out / "sumo_log.txt").is_file()
+    assert list(tmp.iterdir()) == []
 
 
 def test_second_ctrl_c_while_writing_leaves_no_half_written_file(tmp_path, monkeypatch):

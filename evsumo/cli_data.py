@@ -124,6 +124,9 @@ def _cmd_tlc(args) -> int:
 
 def _cmd_calibrate(args) -> int:
     t0 = time.perf_counter()
+    _check_output_file(Path(args.out), "--out")
+    if args.plot:
+        _check_output_file(Path(args.plot), "--plot")
     if len(args.trips) == 1 and _is_trip_table(args.trips[0]):
         trips = read_trips(args.trips[0])
     else:
@@ -195,8 +198,13 @@ def _check_output(path: Path) -> None:
     """Before the work: a .parquet/.csv name, not a folder, in a folder that can be written."""
     if path.suffix.lower() not in {".parquet", ".pq", ".csv"}:
         raise EvsumoError(f"{path}: output must end in .parquet or .csv")
+    _check_output_file(path, "--out")
+
+
+def _check_output_file(path: Path, option: str) -> None:
+    """Before the work: ``path`` names a file (not a folder) in a folder that can be written."""
     if path.is_dir():
-        raise EvsumoError(f"--out {path} is a folder; give a file name")
+        raise EvsumoError(f"{option} {path} is a folder; give a file name")
     check_output_dir(path.parent)
 
 

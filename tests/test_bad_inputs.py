@@ -33,7 +33,8 @@ def grid(tmp_path_factory) -> Path:
 
 def test_the_table_covers_every_kind_of_input():
     kinds = {case.name.split("/")[0] for case in bad_inputs.CASES}
-    assert kinds == {"value", "trips", "sites", "cars", "calibration", "calibrate", "network"}
+    assert kinds == {"value", "trips", "sites", "cars", "calibration", "calibrate", "network",
+                     "output"}
     assert len(bad_inputs.CASES) >= 40
     assert len({case.name for case in bad_inputs.CASES}) == len(bad_inputs.CASES)
 

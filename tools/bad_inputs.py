@@ -266,6 +266,19 @@ CASES: list[Case] = [
     Case("network/other_xml", run("--net", "{dir}/routes.net.xml"), ("routes.net.xml",),
          (("routes.net.xml", "<routes><vehicle id='a' depart='0'/></routes>\n"),)),
     Case("network/missing", run("--net", "{dir}/gone.net.xml.gz"), ("gone.net.xml.gz",)),
+    # -- output paths ------------------------------------------------------------------------
+    Case("output/out_is_a_file", ("run", "{dir}/s.toml", "--no-progress", "--out",
+                                  "{dir}/taken"), ("taken",), (("taken", "a file\n"),)),
+    Case("output/out_under_a_file", ("run", "{dir}/s.toml", "--no-progress", "--out",
+                                     "{dir}/taken/run"), ("taken",), (("taken", "a file\n"),)),
+    Case("output/dir_is_a_file", ("run", "{dir}/s.toml", "--no-progress", "--set",
+                                  "output.dir='{dir}/taken'"), ("taken",),
+         (("taken", "a file\n"),)),
+    Case("output/cannot_be_created", ("run", "{dir}/s.toml", "--no-progress", "--out",
+                                      "/proc/evsumo-run"), ("/proc",)),
+    Case("output/calibrate_out_is_a_folder", ("data", "calibrate", "{dir}/trips.csv", "--out",
+                                              "{dir}"), ("--out", "is a folder"),
+         (("trips.csv", recorded_trips("2.5", "600")),)),
 ]
 
 

@@ -85,7 +85,8 @@ def write_inputs(sumo_dir: Path, inputs: Path) -> pd.DataFrame:
 def _fleet_positions(scenario: Scenario, size: int, trips: pd.DataFrame):
     """The initial car positions a run of ``scenario`` on ``trips`` draws (before snapping)."""
     rng = setup.rng_streams(scenario.seed)["fleet"]
-    return setup.car_positions(scenario, size, trips, rng)
+    lat, lon, _ = setup.car_positions(scenario, size, trips, rng)
+    return lat, lon
 
 
 def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | None = None,

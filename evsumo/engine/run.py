@@ -82,10 +82,10 @@ def prepare_simulation(scenario: Scenario, env: simpy.Environment, travel, trips
     p = 1 if scenario.travel.distance == "manhattan" else 2
     chargers = Chargers(lat, lon, posts, lat_ref=float(np.mean(trips.pickup_lat)),
                         minkowski_p=p)
-    car_lat, car_lon = setup.car_positions(scenario, size, trips, rng["fleet"])
+    car_lat, car_lon, car_soc = setup.car_positions(scenario, size, trips, rng["fleet"])
     car_lat, car_lon = setup.snap_sites(car_lat, car_lon, travel, setup.site_label(scenario,
                                                                                   "fleet"))
-    fleet = setup.build_fleet(scenario, car_lat, car_lon, rng["fleet"])
+    fleet = setup.build_fleet(scenario, car_lat, car_lon, rng["fleet"], car_soc)
     for car in range(fleet.size):
         travel.place(car, float(car_lat[car]), float(car_lon[car]))
     m = scenario.matching
@@ -146,15 +146,9 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
         staged.commit()
         _reraise(exc, staged, "results so far")
     run_dir = staged.commit()
-    _note_warnings(kpis, run_dir)
+    for line in travel.notes(run_dir):
+        print(line, file=sys.stderr)
     return RunResult(run_dir, kpis, time.perf_counter() - started)
-
-
-def _note_warnings(kpis: dict, run_dir: Path) -> None:
-    """One line on stderr for SUMO's warnings, which went to the run's ``sumo_log.txt``."""
-    if kpis.get("sumo_warnings"):
-        print(f"note: SUMO gave {kpis['sumo_warnings']:,} warnings (teleports, ...); they are "
-              f"in {run_dir / 'sumo_log.txt'}", file=sys.stderr)
 
 
 def _stop(bar, travel) -> None:

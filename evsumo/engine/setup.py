@@ -112,20 +112,26 @@ def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Genera
     return lat[pick], lon[pick], np.full(c.count, c.posts)
 
 
-def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame,
-                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Initial car positions: random pickup points, uniform in bounds, or from a file."""
+def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame, rng: np.random.Generator
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Initial car positions: random pickup points, uniform in bounds, or from a file; and the
+    initial SoC when the file has a ``soc`` column (else None: :func:`build_fleet` draws it)."""
     f = scenario.fleet
     if f.placement == "file":
         table = _points_file(scenario.resolve(f.placement_file), "fleet.placement_file")
         if len(table) < size:
             raise EvsumoError(f"fleet.placement_file {f.placement_file}: {len(table)} rows for "
                               f"{size} cars")
-        return table["lat"].to_numpy(float)[:size], table["lon"].to_numpy(float)[:size]
+        soc = None
+        if "soc" in table:
+            soc = table["soc"].to_numpy(float)[:size]
+            if not ((soc >= 0) & (soc <= 1)).all():
+                raise EvsumoError(f"fleet placement file {f.placement_file}: soc outside [0, 1]")
+        return table["lat"].to_numpy(float)[:size], table["lon"].to_numpy(float)[:size], soc
     if f.placement == "uniform":
-        return uniform_on_sphere(size, _bounds(scenario, trips), rng)
+        return (*uniform_on_sphere(size, _bounds(scenario, trips), rng), None)
     pick = rng.integers(0, len(trips), size)
-    return trips.pickup_lat.to_numpy()[pick], trips.pickup_lon.to_numpy()[pick]
+    return trips.pickup_lat.to_numpy()[pick], trips.pickup_lon.to_numpy()[pick], None
 
 
 def site_label(scenario: Scenario, kind: str) -> str:
@@ -224,17 +230,12 @@ def fleet_size(scenario: Scenario, trips: pd.DataFrame, travel: TravelModel) -> 
     return max(1, peak_concurrent_trips(trips))
 
 
-def build_fleet(scenario: Scenario, lat, lon, rng: np.random.Generator) -> Fleet:
-    """Cars at their positions with SoC drawn uniformly from the initial range, or taken from
-    the placement file's ``soc`` column when it has one."""
+def build_fleet(scenario: Scenario, lat, lon, rng: np.random.Generator,
+                soc: np.ndarray | None = None) -> Fleet:
+    """Cars at their positions with the given SoC (the placement file's), else SoC drawn
+    uniformly from the initial range."""
     f = scenario.fleet
-    table = (_points_file(scenario.resolve(f.placement_file), "fleet placement")
-             if f.placement == "file" else None)
-    if table is not None and "soc" in table:
-        soc = table["soc"].to_numpy(float)[:len(lat)]
-        if not ((soc >= 0) & (soc <= 1)).all():
-            raise EvsumoError(f"fleet placement file {f.placement_file}: soc outside [0, 1]")
-    else:
+    if soc is None:
         soc = rng.uniform(f.initial_soc_min, f.initial_soc_max, len(lat))
     return Fleet(lat, lon, soc, f.battery_kwh, f.consumption_wh_per_mi / 1000.0, f.charge_rate_kw)
 

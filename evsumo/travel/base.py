@@ -15,6 +15,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -119,3 +120,7 @@ class TravelModel(ABC):
     def stats(self) -> dict:
         """Model-specific counters for the KPIs (e.g. SUMO teleports); empty by default."""
         return {}
+
+    def notes(self, run_dir: Path) -> list[str]:
+        """Lines for the user once the run is in ``run_dir`` (e.g. where SUMO's warnings are)."""
+        return []

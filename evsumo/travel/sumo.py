@@ -356,6 +356,13 @@ class SumoTravel(TravelModel):
         lat, lon = self.roads.latlon_at(edge, pos)
         return LegResult(max(metres, 0.0) / METERS_PER_MILE, now - leg.start_s, lat, lon)
 
+    def notes(self, run_dir: Path) -> list[str]:
+        warned = self._warnings if self._warnings is not None else self._count_warnings()
+        if not warned:
+            return []
+        return [f"note: SUMO gave {warned:,} warnings (teleports, ...); they are in "
+                f"{Path(run_dir) / LOG_FILE}"]
+
     def stats(self) -> dict:
         dropped = sum(r.dropped for r in self._snap_reports)
         warned = self._warnings if self._warnings is not None else self._count_warnings()
@@ -486,7 +493,7 @@ class SumoTravel(TravelModel):
                 self._check.teleport(vid, starting=True)
         for vid in sim.getEndingTeleportIDList():
             self._check.teleport(vid, starting=False)
-        colliding = [v for v in sim.getCollidingVehiclesIDList() if v in self._driving]
+        colliding = {v for v in sim.getCollidingVehiclesIDList() if v in self._driving}
         self._counters["sumo_fleet_collisions"] += len(colliding)
         for vid in sim.getArrivedIDList():
             leg = self._driving.pop(vid, None)

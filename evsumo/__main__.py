@@ -1,3 +1,3 @@
-from evsumo.cli import main
+from evsumo.cli.main import main
 
 raise SystemExit(main())

@@ -15,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from evsumo.cli import main
+from evsumo.cli.main import main
 from evsumo.network.build import grid_network
 from evsumo.scenario import load_scenario
 

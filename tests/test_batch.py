@@ -23,7 +23,7 @@ import pytest
 from evsumo.batch.plan import RunSpec, plan_batch
 from evsumo.batch.runner import DONE, ERROR, RunOutcome, run_batch
 from evsumo.batch.summary import groups_frame, runs_frame, varied_keys, write_summary
-from evsumo.cli_batch import register
+from evsumo.cli.batch import register
 from evsumo.errors import EvsumoError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,7 +64,7 @@ def _grid(folder: Path, body: str, name: str = "grid.toml") -> Path:
 
 def _main(argv: list[str]) -> int:
     """The whole command line, errors included (exit 2 and one line)."""
-    from evsumo.cli import main
+    from evsumo.cli.main import main
 
     return main(argv)
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from evsumo.cli import build_parser, main, scenario_overrides
+from evsumo.cli.main import build_parser, main
+from evsumo.cli.overrides import scenario_overrides
 from evsumo.output import manifest
 from evsumo.output.manifest import MANIFEST
 from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS

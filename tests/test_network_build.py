@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from evsumo import cli_net
+from evsumo.cli import net as cli_net
 from evsumo.errors import EvsumoError
 from evsumo.network.build import (
     build_network,

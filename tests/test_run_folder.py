@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from evsumo.cli import main
+from evsumo.cli.main import main
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import PART_MARK
 from evsumo.output.manifest import MANIFEST, RUN_FILES
@@ -193,7 +193,7 @@ def test_a_closed_stdout_ends_quietly(tmp_path, command):
 
 def test_every_file_name_the_writer_uses_is_a_run_file():
     """The help text and the manifest module name the same files the writer writes."""
-    from evsumo.cli import RUN_EPILOG
+    from evsumo.cli.run import RUN_EPILOG
     from evsumo.output.manifest import help_text
 
     text = RUN_EPILOG.format(files=help_text())

@@ -236,7 +236,7 @@ def test_real_2022_sample_manhattan_share(data_dir, zones):
 def run_data_cli(argv: list[str]) -> int:
     import argparse
 
-    from evsumo import cli_data
+    from evsumo.cli import data as cli_data
 
     parser = argparse.ArgumentParser(prog="evsumo")
     cli_data.register(parser.add_subparsers(dest="command", required=True))

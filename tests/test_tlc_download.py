@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from evsumo.cli import main
+from evsumo.cli.main import main
 from evsumo.demand.tlc_download import BASE_URL_ENV, CACHE_ENV, cached_month, parse_month
 from evsumo.errors import EvsumoError
 from evsumo.scenario import load_scenario

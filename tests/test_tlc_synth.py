@@ -186,7 +186,7 @@ def test_peak_concurrent_trips_against_brute_force():
 def test_cli_synth(tmp_path, data_dir, capsys):
     import argparse
 
-    from evsumo import cli_data
+    from evsumo.cli import data as cli_data
 
     parser = argparse.ArgumentParser(prog="evsumo")
     cli_data.register(parser.add_subparsers(dest="command", required=True))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from evsumo.cli import scenario_overrides
+from evsumo.cli.overrides import scenario_overrides
 
 COMPARE_EPILOG = """\
 The SUMO run goes first (it snaps trips and chargers onto the roads); the teleport run replays

@@ -1,0 +1,1 @@
+"""The ``evsumo`` command line: one module per command, :mod:`evsumo.cli.main` ties them."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from datetime import datetime
 
 import numpy as np
@@ -10,6 +11,7 @@ from tiny_sim import LAT0, LON0, tiny_sim
 
 from evsumo.domain.fleet import Chargers
 from evsumo.domain.states import CarState
+from evsumo.engine.setup import charging_config
 from evsumo.policies import CHARGER_CHOICES, THRESHOLDS
 from evsumo.policies.charging import available_chargers
 from evsumo.scenario.load import scenario_from_dict
@@ -18,12 +20,14 @@ H = 3600.0
 M = 60.0
 
 
-def charging_cfg(*overrides: str):
-    return scenario_from_dict({}, overrides).charging
+def charging_cfg(*overrides: str, start: datetime | None = None):
+    scenario = scenario_from_dict({}, overrides)
+    return charging_config(scenario if start is None else replace(scenario, start=start))
 
 
 def threshold(name: str, start: datetime, *overrides: str):
-    return THRESHOLDS.get(name)(charging_cfg(f"charging.threshold='{name}'", *overrides), start)
+    cfg = charging_cfg(f"charging.threshold='{name}'", *overrides, start=start)
+    return THRESHOLDS.get(name)(cfg, None)
 
 
 # -- C(t) -------------------------------------------------------------------------------------
@@ -160,7 +164,7 @@ def test_send_cars_to_chargers_respects_alpha(alpha, sent):
 
 def test_closest_available_charger_skips_unavailable_stations():
     ch = stations([2, 2, 2], [0, 0, 0], [0, 0, 0])  # at LAT0, LAT0+0.01, LAT0+0.02
-    choose = CHARGER_CHOICES.get("closest_available")(charging_cfg()).choose
+    choose = CHARGER_CHOICES.get("closest_available")(charging_cfg(), None).choose
     lat, lon = np.array([LAT0 + 0.001, LAT0 + 0.019]), np.array([LON0, LON0])
     assert choose(lat, lon, ch, np.array([True, True, True])).tolist() == [0, 2]
     assert choose(lat, lon, ch, np.array([False, True, False])).tolist() == [1, 1]
@@ -169,7 +173,7 @@ def test_closest_available_charger_skips_unavailable_stations():
 
 def test_power_of_d_charger_prefers_free_posts_among_the_d_nearest():
     ch = stations([4, 4, 4, 4], [3, 1, 1, 0], [0, 0, 0, 0])
-    choose = CHARGER_CHOICES.get("power_of_d")(charging_cfg("charging.charger_d=3")).choose
+    choose = CHARGER_CHOICES.get("power_of_d")(charging_cfg("charging.charger_d=3"), None).choose
     lat, lon = np.array([LAT0]), np.array([LON0])
     everything = np.ones(4, bool)
     assert choose(lat, lon, ch, everything).tolist() == [1]         # 3 free; tie 1-2 → nearer

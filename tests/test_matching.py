@@ -10,15 +10,16 @@ from tiny_sim import LAT0, LON0, tiny_sim
 
 from evsumo.domain.fleet import Fleet
 from evsumo.domain.states import CarState, TripState
+from evsumo.engine.setup import matching_config
 from evsumo.policies import AVAILABLE_SETS, SELECTORS
-from evsumo.policies.matching import Candidates
+from evsumo.policies.protocols import Candidates
 from evsumo.scenario.load import scenario_from_dict
 
 S = CarState
 
 
 def matching_cfg(*overrides: str):
-    return scenario_from_dict({}, overrides).matching
+    return matching_config(scenario_from_dict({}, overrides))
 
 
 def candidates(pickup_s, soc, feasible, car=None) -> Candidates:
@@ -45,7 +46,7 @@ def fleet_in_every_state() -> Fleet:
 ])
 def test_available_sets_never_include_cars_serving_a_trip(name, expected):
     fleet = fleet_in_every_state()
-    mask = AVAILABLE_SETS.get(name)(fleet, 0.0, matching_cfg())
+    mask = AVAILABLE_SETS.get(name)(matching_cfg(), None).mask(fleet, 0.0)
     assert {CarState(int(s)) for s in fleet.state[mask]} == expected
 
 
@@ -54,10 +55,10 @@ def test_charging_min_time_counts_only_cars_charged_long_enough():
     charging = int(np.flatnonzero(fleet.state == int(S.CHARGING))[0])
     cfg = matching_cfg("matching.min_charging_min=10")
     fleet.charge_start_s[charging] = 1000.0
-    f = AVAILABLE_SETS.get("charging_min_time")
-    assert not f(fleet, 1000.0 + 599.0, cfg)[charging]
-    assert f(fleet, 1000.0 + 600.0, cfg)[charging]
-    states = {CarState(int(s)) for s in fleet.state[f(fleet, 5000.0, cfg)]}
+    f = AVAILABLE_SETS.get("charging_min_time")(cfg, None).mask
+    assert not f(fleet, 1000.0 + 599.0)[charging]
+    assert f(fleet, 1000.0 + 600.0)[charging]
+    states = {CarState(int(s)) for s in fleet.state[f(fleet, 5000.0)]}
     assert states == {S.IDLE, S.CHARGING}
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pandas as pd
 
@@ -12,6 +14,7 @@ from evsumo.engine.simulation import Demand, Policies
 from evsumo.errors import EvsumoError
 from evsumo.geo import to_local_xy_mi
 from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
+from evsumo.policies.config import ChargingConfig, MatchingConfig
 from evsumo.region import check_coordinates, check_in_region
 from evsumo.scenario.model import MAX_POSTS, Scenario
 from evsumo.travel.base import TravelModel
@@ -240,12 +243,26 @@ def build_fleet(scenario: Scenario, lat, lon, rng: np.random.Generator,
     return Fleet(lat, lon, soc, f.battery_kwh, f.consumption_wh_per_mi / 1000.0, f.charge_rate_kw)
 
 
+def matching_config(scenario: Scenario) -> MatchingConfig:
+    """What the matching policies are given: their keys of the ``[matching]`` section."""
+    m = scenario.matching
+    return MatchingConfig(**{f.name: getattr(m, f.name) for f in fields(MatchingConfig)})
+
+
+def charging_config(scenario: Scenario) -> ChargingConfig:
+    """What the charging policies are given: their ``[charging]`` keys and the run's start."""
+    c = scenario.charging
+    return ChargingConfig(**{f.name: getattr(c, f.name) for f in fields(ChargingConfig)
+                             if f.name != "start"}, start=scenario.start)
+
+
 def build_policies(scenario: Scenario, rng: np.random.Generator) -> Policies:
-    """Instantiate the registered policies the scenario names."""
+    """Instantiate the registered policies the scenario names, each as ``factory(cfg, rng)``."""
     m, c = scenario.matching, scenario.charging
+    match_cfg, charge_cfg = matching_config(scenario), charging_config(scenario)
     return Policies(
-        available=AVAILABLE_SETS.get(m.available),
-        selector=SELECTORS.get(m.policy)(m, rng),
-        threshold=THRESHOLDS.get(c.threshold)(c, scenario.start),
-        charger_choice=CHARGER_CHOICES.get(c.charger_choice)(c),
+        available=AVAILABLE_SETS.get(m.available)(match_cfg, rng),
+        selector=SELECTORS.get(m.policy)(match_cfg, rng),
+        threshold=THRESHOLDS.get(c.threshold)(charge_cfg, rng),
+        charger_choice=CHARGER_CHOICES.get(c.charger_choice)(charge_cfg, rng),
     )

@@ -20,7 +20,7 @@ import simpy
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.domain.states import CarState, ChargerState, TripState
 from evsumo.policies.charging import available_chargers
-from evsumo.policies.matching import Candidates
+from evsumo.policies.protocols import AvailableSet, Candidates, ChargerChoice, Selector, Threshold
 from evsumo.travel.base import TravelModel
 
 STATE_NAMES = {int(s): s.name for s in CarState}
@@ -52,10 +52,10 @@ class Demand:
 class Policies:
     """The policy objects of one run."""
 
-    available: object
-    selector: object
-    threshold: object
-    charger_choice: object
+    available: AvailableSet
+    selector: Selector
+    threshold: Threshold
+    charger_choice: ChargerChoice
 
 
 class Simulation:
@@ -71,7 +71,6 @@ class Simulation:
         self.travel = travel
         self.policies = policies
         self.rec = recorder
-        self.match_cfg = scenario.matching
         self.charge_cfg = scenario.charging
         self.trips_in_progress = 0
         self._drained: simpy.Event | None = None
@@ -86,7 +85,6 @@ class Simulation:
         self._charging_stale = True
         self._last_c_t = float("nan")
         self._to_place: set[int] = set()
-        self._after_arrival = getattr(policies.selector, "after_arrival", None)
         self._min_kwh = scenario.matching.min_soc * fleet.battery_kwh
         cap = scenario.matching.max_pickup_min
         self._max_pickup_s = cap * 60.0 if cap > 0 else None
@@ -159,9 +157,9 @@ class Simulation:
 
     def match(self, trip: int) -> None:
         """Paper §5.1: filter the available cars, let the selector choose, start the trip."""
-        f, d, cfg = self.fleet, self.demand, self.match_cfg
+        f, d = self.fleet, self.demand
         self._trip_state(trip, TripState.WAITING)
-        mask = self.policies.available(f, self.env.now, cfg)
+        mask = self.policies.available.mask(f, self.env.now)
         if not self.charge_cfg.interruption:
             mask &= f.state == IDLE
         if self._sent_now:
@@ -181,8 +179,7 @@ class Simulation:
             cand = Candidates(cars, pickup_mi, pickup_s, soc, feasible)
             i = self.policies.selector.select(cand)
             chosen = int(cars[i]) if i >= 0 else -1
-        if self._after_arrival is not None:
-            self._after_arrival(f, self.env.now, chosen >= 0)
+        self.policies.selector.after_arrival(f, self.env.now, chosen >= 0)
         if chosen < 0:
             if cars.size == 0:
                 self._trip_state(trip, TripState.UNAVAILABLE)

@@ -69,7 +69,7 @@ def write_results(run_dir: Path, sim, scenario, trips: pd.DataFrame, wall_s: flo
     table_to(samples, "timeseries.csv")
     table_to(pd.DataFrame({"lat": sim.chargers.lat, "lon": sim.chargers.lon,
                            "posts": sim.chargers.posts}), "chargers.csv")
-    trajectory = getattr(sim.policies.selector, "trajectory", None)
+    trajectory = sim.policies.selector.trajectory
     if trajectory is not None:
         table_to(pd.DataFrame(trajectory, columns=["time_s", "d"]), "d_trajectory.csv")
     kpis = compute_kpis(table, legs, sessions, samples, sim.fleet.size, sim.chargers.size,

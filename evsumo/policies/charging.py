@@ -3,21 +3,22 @@
 from __future__ import annotations
 
 import bisect
-from datetime import datetime
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from evsumo.domain.fleet import Chargers
 from evsumo.geo import to_local_xy_mi
+from evsumo.policies.config import ChargingConfig
+from evsumo.policies.protocols import ChargerChoice, Threshold
 from evsumo.policies.registry import CHARGER_CHOICES, THRESHOLDS
-from evsumo.scenario.model import ChargingSection
 
 
-class _HourOfDay:
-    """Hour of day (local) of a simulation time, given the scenario start."""
+class _HourOfDay(Threshold):
+    """A threshold that follows the hour of day (local) of the simulation time."""
 
-    def __init__(self, start: datetime):
+    def __init__(self, cfg: ChargingConfig, rng: np.random.Generator):
+        start = cfg.start
         self.offset_s = start.hour * 3600 + start.minute * 60 + start.second
 
     def hour(self, now_s: float) -> float:
@@ -28,8 +29,8 @@ class _HourOfDay:
 class AlwaysThreshold(_HourOfDay):
     """Charge idle cars all the time: C(t) = ``always_value`` (0.95)."""
 
-    def __init__(self, cfg: ChargingSection, start: datetime):
-        super().__init__(start)
+    def __init__(self, cfg: ChargingConfig, rng: np.random.Generator):
+        super().__init__(cfg, rng)
         self.c = cfg.always_value
 
     def value(self, now_s: float) -> float:
@@ -40,8 +41,8 @@ class AlwaysThreshold(_HourOfDay):
 class NightThreshold(_HourOfDay):
     """Charge primarily at night: ``night_value`` in [night_start_h, night_end_h), else day."""
 
-    def __init__(self, cfg: ChargingSection, start: datetime):
-        super().__init__(start)
+    def __init__(self, cfg: ChargingConfig, rng: np.random.Generator):
+        super().__init__(cfg, rng)
         self.cfg = cfg
 
     def value(self, now_s: float) -> float:
@@ -57,8 +58,8 @@ class NightThreshold(_HourOfDay):
 class ScheduleThreshold(_HourOfDay):
     """A user schedule: C(t) piecewise constant from each listed hour to the next."""
 
-    def __init__(self, cfg: ChargingSection, start: datetime):
-        super().__init__(start)
+    def __init__(self, cfg: ChargingConfig, rng: np.random.Generator):
+        super().__init__(cfg, rng)
         self.hours = [h for h, _ in cfg.schedule]
         self.values = [c for _, c in cfg.schedule]
 
@@ -73,10 +74,10 @@ def available_chargers(chargers: Chargers, alpha: float) -> np.ndarray:
 
 
 @CHARGER_CHOICES.register("closest_available")
-class ClosestAvailableCharger:
+class ClosestAvailableCharger(ChargerChoice):
     """Each car goes to the nearest available station."""
 
-    def __init__(self, cfg: ChargingSection):
+    def __init__(self, cfg: ChargingConfig, rng: np.random.Generator):
         pass
 
     def choose(self, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
@@ -95,13 +96,13 @@ class ClosestAvailableCharger:
 
 
 @CHARGER_CHOICES.register("power_of_d")
-class PowerOfDCharger:
+class PowerOfDCharger(ChargerChoice):
     """Among the ``charger_d`` nearest stations, the available one with most free posts.
 
     Ties go to the nearer station; if none of the d is available the car is not sent.
     """
 
-    def __init__(self, cfg: ChargingSection):
+    def __init__(self, cfg: ChargingConfig, rng: np.random.Generator):
         self.d = cfg.charger_d
 
     def choose(self, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,

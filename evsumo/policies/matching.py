@@ -1,38 +1,21 @@
 """Second matching decision (paper §5.1.2): which available car serves a request.
 
-A selector is built per simulation as ``factory(cfg, rng)`` and asked ``select(cand)``, which
-returns an index into the :class:`Candidates` arrays or -1 to drop the request. Selectors may
-also define ``after_arrival(fleet, now_s, matched)`` (adaptive d uses it) and expose a
-``trajectory`` list of ``(time_s, d)`` that the recorder writes out.
+Each selector is a :class:`~evsumo.policies.protocols.Selector`, built per simulation as
+``factory(cfg, rng)``; adaptive d uses the protocol's optional ``after_arrival`` hook and
+``trajectory``.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numpy as np
 
 from evsumo.domain.fleet import Fleet
 from evsumo.domain.states import CarState
+from evsumo.policies.config import MatchingConfig
+from evsumo.policies.protocols import Candidates, Selector
 from evsumo.policies.registry import SELECTORS
-from evsumo.scenario.model import MatchingSection
-
-
-class Candidates(NamedTuple):
-    """The available cars of one request, with their pickup estimates and SoC feasibility."""
-
-    car: np.ndarray
-    pickup_mi: np.ndarray
-    pickup_s: np.ndarray
-    soc: np.ndarray
-    feasible: np.ndarray
-
-    def nearest(self, k: int) -> np.ndarray:
-        """Indices of the ``k`` cars with the shortest pickup estimate, closest first."""
-        n = len(self.car)
-        part = np.arange(n) if k >= n else self.pickup_s.argpartition(k - 1)[:k]
-        return part[np.lexsort((self.car[part], self.pickup_s[part]))]
 
 
 def _highest_soc_feasible(cand: Candidates, idx: np.ndarray) -> int:
@@ -44,10 +27,10 @@ def _highest_soc_feasible(cand: Candidates, idx: np.ndarray) -> int:
 
 
 @SELECTORS.register("closest")
-class ClosestDispatch:
+class ClosestDispatch(Selector):
     """The closest available car; the request is dropped if it cannot make the trip."""
 
-    def __init__(self, cfg: MatchingSection, rng: np.random.Generator):
+    def __init__(self, cfg: MatchingConfig, rng: np.random.Generator):
         pass
 
     def select(self, cand: Candidates) -> int:
@@ -58,10 +41,10 @@ class ClosestDispatch:
 
 
 @SELECTORS.register("closest_available")
-class ClosestAvailableDispatch:
+class ClosestAvailableDispatch(Selector):
     """The closest car with enough SoC for the trip; ties → highest SoC (paper Alg. 7)."""
 
-    def __init__(self, cfg: MatchingSection, rng: np.random.Generator):
+    def __init__(self, cfg: MatchingConfig, rng: np.random.Generator):
         pass
 
     def select(self, cand: Candidates) -> int:
@@ -72,10 +55,10 @@ class ClosestAvailableDispatch:
 
 
 @SELECTORS.register("power_of_d")
-class PowerOfD:
+class PowerOfD(Selector):
     """Highest SoC among the d closest (paper Alg. 6); fractional d = floor(d) + Bernoulli."""
 
-    def __init__(self, cfg: MatchingSection, rng: np.random.Generator):
+    def __init__(self, cfg: MatchingConfig, rng: np.random.Generator):
         self.d = float(cfg.d)
         self.rng = rng
 
@@ -92,7 +75,7 @@ class PowerOfD:
 
 
 @SELECTORS.register("adaptive_d")
-class AdaptivePowerOfD:
+class AdaptivePowerOfD(Selector):
     """Power-of-d whose d moves with the share of idle high-SoC cars (paper §7.2.1).
 
     Over each window of ``adaptive_window`` arrivals the share of the fleet that is idle with
@@ -101,10 +84,10 @@ class AdaptivePowerOfD:
     were dropped, and shrinks by one (not below 1) if the average is zero.
     """
 
-    def __init__(self, cfg: MatchingSection, rng: np.random.Generator):
+    def __init__(self, cfg: MatchingConfig, rng: np.random.Generator):
         self.d = int(cfg.adaptive_start_d)
         self.cfg = cfg
-        self.trajectory: list[tuple[float, int]] = [(0.0, self.d)]
+        self.trajectory = [(0.0, self.d)]
         self._share_sum = 0.0
         self._arrivals = 0
         self._dropped = 0

@@ -1,0 +1,83 @@
+"""The four policy kinds as protocols, and the one factory signature that builds each of them.
+
+Every registered policy is a factory ``factory(cfg, rng) -> policy``: ``cfg`` is the config of
+its kind (:class:`MatchingConfig` for available-set filters and selectors,
+:class:`ChargingConfig` for thresholds and charger choices) and ``rng`` the run's seeded policy
+stream (the built-in policies other than power-of-d never draw from it). A class whose
+``__init__`` takes ``(cfg, rng)`` is such a factory. Optional hooks have a default in the
+protocol: a policy class that subclasses its protocol inherits them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from evsumo.domain.fleet import Chargers, Fleet
+from evsumo.policies.config import ChargingConfig, MatchingConfig
+
+
+class Candidates(NamedTuple):
+    """The available cars of one request, with their pickup estimates and SoC feasibility."""
+
+    car: np.ndarray
+    pickup_mi: np.ndarray
+    pickup_s: np.ndarray
+    soc: np.ndarray
+    feasible: np.ndarray
+
+    def nearest(self, k: int) -> np.ndarray:
+        """Indices of the ``k`` cars with the shortest pickup estimate, closest first."""
+        n = len(self.car)
+        part = np.arange(n) if k >= n else self.pickup_s.argpartition(k - 1)[:k]
+        return part[np.lexsort((self.car[part], self.pickup_s[part]))]
+
+
+class AvailableSet(Protocol):
+    """First matching decision (paper §5.1.1): which cars count as available for dispatch."""
+
+    def mask(self, fleet: Fleet, now_s: float) -> np.ndarray:
+        """A bool mask over the fleet: True for the cars a request may be matched with."""
+        ...
+
+
+class Selector(Protocol):
+    """Second matching decision (paper §5.1.2): which available car serves a request."""
+
+    #: ``(time_s, d)`` each time the selector's d changed, written out as d_trajectory.csv;
+    #: None for a selector without a varying d.
+    trajectory: list[tuple[float, int]] | None = None
+
+    def select(self, cand: Candidates) -> int:
+        """An index into the ``cand`` arrays, or -1 to drop the request."""
+        ...
+
+    def after_arrival(self, fleet: Fleet, now_s: float, matched: bool) -> None:
+        """Called after every request's matching decision (``matched``: a car was chosen).
+        Optional: the default does nothing."""
+
+
+class Threshold(Protocol):
+    """The charging threshold C(t) (paper §5.2.1): idle cars with SoC ≤ C(t) go to charge."""
+
+    def value(self, now_s: float) -> float:
+        """C(t) at simulation time ``now_s`` (s from the start)."""
+        ...
+
+
+class ChargerChoice(Protocol):
+    """Which station each car sent to charge drives to (paper §5.2.3)."""
+
+    def choose(self, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
+               available: np.ndarray) -> np.ndarray:
+        """Station index per car (``available``: the stations the alpha rule allows), or -1
+        when none is acceptable."""
+        ...
+
+
+AvailableSetFactory = Callable[[MatchingConfig, np.random.Generator], AvailableSet]
+SelectorFactory = Callable[[MatchingConfig, np.random.Generator], Selector]
+ThresholdFactory = Callable[[ChargingConfig, np.random.Generator], Threshold]
+ChargerChoiceFactory = Callable[[ChargingConfig, np.random.Generator], ChargerChoice]

@@ -21,8 +21,9 @@ import pandas as pd
 import pytest
 
 from evsumo.batch.plan import RunSpec, plan_batch
-from evsumo.batch.runner import DONE, ERROR, RunOutcome, run_batch
+from evsumo.batch.runner import run_batch
 from evsumo.batch.summary import groups_frame, runs_frame, varied_keys, write_summary
+from evsumo.batch.worker import DONE, ERROR, RunOutcome
 from evsumo.cli.batch import register
 from evsumo.errors import EvsumoError
 

@@ -23,7 +23,8 @@ import time
 from pathlib import Path
 
 from evsumo.batch.plan import plan_batch
-from evsumo.batch.runner import run_batch, worker_context
+from evsumo.batch.pools import worker_context
+from evsumo.batch.runner import run_batch
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET = 0.6

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from evsumo.batch.plan import RunSpec
-from evsumo.batch.runner import RunOutcome
+from evsumo.batch.worker import RunOutcome
 from evsumo.output.atomic import atomic_path, write_text
 from evsumo.output.kpis import TABLE
 

@@ -60,8 +60,9 @@ def _default_out(first: str) -> Path:
 def cmd_batch(args) -> int:
     """Plan, run the unfinished runs, write and print the summary; 1 if any run failed."""
     from evsumo.batch.plan import plan_batch
-    from evsumo.batch.runner import finished, run_batch
+    from evsumo.batch.runner import run_batch
     from evsumo.batch.summary import write_summary
+    from evsumo.batch.worker import finished
     from evsumo.errors import EvsumoError
     from evsumo.output.run_folder import check_output_dir
 

@@ -1,4 +1,4 @@
-"""Shared fixtures: the real data folder (EVSUMO_DATA) and small scenario builders."""
+"""Shared fixtures: the real data folder (EVSUMO_DATA), the SUMO grid network, Ray set-up."""
 
 from __future__ import annotations
 
@@ -24,3 +24,13 @@ def data_dir() -> Path:
     if not folder.is_dir():
         pytest.skip(f"EVSUMO_DATA={path} is not a directory")
     return folder
+
+
+@pytest.fixture(scope="session")
+def grid(tmp_path_factory) -> Path:
+    """The SUMO test network, built once per session: an 8×8 netgenerate grid of 200 m blocks
+    (1.4 km square, one lane per direction) with its south-west corner at 40.75 N, 73.99 W.
+    Tests only read it."""
+    from evsumo.network.build import grid_network
+
+    return grid_network(tmp_path_factory.mktemp("grid") / "grid.net.xml", 8, 200.0)

@@ -16,7 +16,6 @@ import pandas as pd
 import pytest
 
 from evsumo.cli.main import main
-from evsumo.network.build import grid_network
 from evsumo.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,11 +23,6 @@ _spec = importlib.util.spec_from_file_location("bad_inputs", ROOT / "tools" / "b
 bad_inputs = importlib.util.module_from_spec(_spec)
 sys.modules["bad_inputs"] = bad_inputs
 _spec.loader.exec_module(bad_inputs)
-
-
-@pytest.fixture(scope="module")
-def grid(tmp_path_factory) -> Path:
-    return grid_network(tmp_path_factory.mktemp("grid") / "grid.net.xml", number=3, length=100.0)
 
 
 def test_the_table_covers_every_kind_of_input():

@@ -7,8 +7,6 @@ from pathlib import Path
 
 import pytest
 
-from evsumo.network.build import grid_network
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -20,9 +18,8 @@ def _tool(name: str):
 
 
 @pytest.mark.sumo
-def test_bench_sumo_runs_twice_in_a_row(data_dir, tmp_path, monkeypatch, capsys):
+def test_bench_sumo_runs_twice_in_a_row(data_dir, grid, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
-    grid = grid_network(tmp_path / "grid.net.xml", 8, 200.0)  # where the bench box's demand is
     bench = _tool("bench_sumo")
     argv = ["--skip-build", "--net", str(grid), "--hours", "0.1", "--fleet", "20",
             "--trips-per-day", "200000"]

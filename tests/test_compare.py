@@ -10,7 +10,6 @@ import pytest
 
 from evsumo.compare import run_compare
 from evsumo.errors import EvsumoError
-from evsumo.network.build import grid_network
 
 pytestmark = pytest.mark.sumo
 
@@ -33,13 +32,12 @@ progress = false
 
 
 @pytest.fixture(scope="module")
-def compared(tmp_path_factory):
-    """One comparison (SUMO run + teleport replay) on a 6×6 grid of 200 m blocks."""
+def compared(tmp_path_factory, grid):
+    """One comparison (SUMO run + teleport replay) on the test grid."""
     tmp = tmp_path_factory.mktemp("compare")
-    net = grid_network(tmp / "grid.net.xml", 6, 200.0)
     scenario = tmp / "grid.toml"
     scenario.write_text(SCENARIO)
-    return run_compare(scenario, [], net=str(net), out=tmp / "cmp")
+    return run_compare(scenario, [], net=str(grid), out=tmp / "cmp")
 
 
 def test_both_modes_have_kpis(compared):

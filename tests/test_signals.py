@@ -86,15 +86,12 @@ def test_teleport_run_interrupted_keeps_partial_results(tmp_path, sig, code):
 
 
 @pytest.mark.sumo
-def test_sumo_run_terminated_keeps_partial_results(tmp_path):
-    from evsumo.network.build import grid_network
-
-    net = grid_network(tmp_path / "grid.net.xml", 8, 200.0)
+def test_sumo_run_terminated_keeps_partial_results(tmp_path, grid):
     scenario = tmp_path / "s.toml"
     scenario.write_text(
         'name = "sumo_sig"\nstart = 2024-05-01T08:00:00\nduration_h = 12.0\nseed = 3\n'
         '[fleet]\nsize = 30\n[chargers]\ncount = 4\nposts = 2\n'
-        f'[travel]\nmodel = "sumo"\n[sumo]\nnet = {str(net)!r}\nsnap_max_m = 100.0\n'
+        f'[travel]\nmodel = "sumo"\n[sumo]\nnet = {str(grid)!r}\nsnap_max_m = 100.0\n'
         '[demand]\nsource = "synthetic"\nrate_per_min = 2.0\n'
         'bounds = [40.7505, 40.7620, -73.9885, -73.9740]\n[output]\nplots = false\n')
     out = tmp_path / "run"

@@ -7,16 +7,15 @@ import pytest
 import sumolib
 
 from evsumo.errors import EvsumoError
-from evsumo.network.build import build_network, grid_network
+from evsumo.network.build import build_network
 from evsumo.network.snap import RoadIndex
 
 pytestmark = pytest.mark.sumo
 
 
 @pytest.fixture(scope="module")
-def grid_index(tmp_path_factory) -> tuple[RoadIndex, object]:
-    path = grid_network(tmp_path_factory.mktemp("snap") / "grid.net.xml", 4, 200.0)
-    net = sumolib.net.readNet(str(path))
+def grid_index(grid) -> tuple[RoadIndex, object]:
+    net = sumolib.net.readNet(str(grid))
     return RoadIndex(net), net
 
 

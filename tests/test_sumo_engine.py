@@ -12,7 +12,6 @@ import pytest
 from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
 from evsumo.engine.run import run_scenario
 from evsumo.errors import EvsumoError
-from evsumo.network.build import grid_network
 from evsumo.output.kpis import format_table
 from evsumo.output.manifest import MANIFEST, RUN_FILES
 from evsumo.scenario import scenario_from_dict
@@ -21,12 +20,6 @@ from evsumo.travel.sumo import OUTPUTS, SumoTravel
 pytestmark = pytest.mark.sumo
 
 BOUNDS = [40.7505, 40.7620, -73.9885, -73.9740]  # inside the 1.4 km grid below
-
-
-@pytest.fixture(scope="module")
-def grid(tmp_path_factory):
-    """An 8×8 grid of 200 m blocks placed at 40.75 N, 73.99 W."""
-    return grid_network(tmp_path_factory.mktemp("grid") / "grid.net.xml", 8, 200.0)
 
 
 def _scenario(grid, **over):

@@ -8,7 +8,6 @@ import pytest
 import simpy
 
 from evsumo.errors import EvsumoError
-from evsumo.network.build import grid_network
 from evsumo.travel.sumo import SumoTravel
 from evsumo.travel.sumo_speed import HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
@@ -24,8 +23,7 @@ def test_factor_of_the_local_hour():
         HourlySpeedFactor([1.0] * 23 + [0.0])
 
 
-def test_speed_factor_follows_the_hour(tmp_path: Path):
-    grid = grid_network(tmp_path / "grid.net.xml", 4, 200.0)
+def test_speed_factor_follows_the_hour(tmp_path: Path, grid: Path):
     hourly = [1.0] * 24
     hourly[8] = 0.5
     env = simpy.Environment()

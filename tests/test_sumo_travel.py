@@ -25,12 +25,6 @@ pytestmark = pytest.mark.sumo
 
 
 @pytest.fixture(scope="module")
-def grid(tmp_path_factory) -> Path:
-    """A 6×6 grid of 200 m blocks, strongly connected."""
-    return grid_network(tmp_path_factory.mktemp("grid") / "grid.net.xml", 6, 200.0)
-
-
-@pytest.fixture(scope="module")
 def stub_grid(tmp_path_factory) -> Path:
     """A grid with dead-end stubs and no turnarounds: the inbound stubs cannot be reached."""
     return grid_network(tmp_path_factory.mktemp("stub") / "stub.net.xml", 4, 200.0,

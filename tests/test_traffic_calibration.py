@@ -10,7 +10,6 @@ import pandas as pd
 import pytest
 
 from evsumo.errors import EvsumoError
-from evsumo.network.build import grid_network
 from evsumo.network.traffic import (
     ProbeResult,
     calibrate_traffic,
@@ -68,11 +67,6 @@ def test_hourly_background_rate():
     assert bg.active and bg.rate_at(0.0) == 22.0 and bg.rate_at(3 * 3600.0) == 1.0
     with pytest.raises(EvsumoError):
         BackgroundTraffic(None, 0.0, 0, [1.0] * 23)
-
-
-@pytest.fixture(scope="module")
-def grid(tmp_path_factory) -> Path:
-    return grid_network(tmp_path_factory.mktemp("grid") / "grid.net.xml", 6, 200.0)
 
 
 def _od(n: int = 20, seed: int = 0) -> pd.DataFrame:
@@ -144,7 +138,7 @@ def _tripinfo_factors(run_dir: Path) -> dict[str, list[float]]:
     return out
 
 
-def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
+def test_run_uses_profile_beside_network(tmp_path, grid, monkeypatch, capsys):
     import gzip
 
     from evsumo.engine.run import run_scenario
@@ -152,10 +146,9 @@ def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
     from evsumo.scenario import load_scenario
 
     root = tmp_path / "networks"
-    plain = grid_network(tmp_path / "g.net.xml", 5, 200.0)
     net = root / "gridtown" / "gridtown.net.xml.gz"
     net.parent.mkdir(parents=True)
-    net.write_bytes(gzip.compress(plain.read_bytes()))
+    net.write_bytes(gzip.compress(grid.read_bytes()))
     rates, factors = [0.0] * 24, [1.0] * 24
     rates[8], factors[8] = 3600.0, 0.5
     (net.parent / "traffic.toml").write_text(

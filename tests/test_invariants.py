@@ -1,7 +1,9 @@
-"""Invariants over whole runs of scenarios/quick.toml, checked from the run folder's files.
+"""Invariants of whole runs in both travel models, checked from the run folder's files.
 
-Each policy configuration is run once per module (``run_scenario`` into a temporary folder) and
-every check reads the written tables, so these also test what a user gets on disk.
+Each configuration is run once per module through the public run path (``run_scenario`` into a
+temporary folder): scenarios/quick.toml in teleport mode, and a smaller version of it in SUMO
+mode on the session's grid network. Every check reads the written tables, so these also test
+what a user gets on disk.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from tiny_sim import prepared_sim
 
 from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
 from evsumo.engine.run import run_scenario
@@ -21,7 +22,7 @@ from evsumo.scenario import load_scenario
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
 
-CONFIGS = {
+TELEPORT = {
     "power_of_d-always-interrupt": [],   # quick.toml as shipped: power-of-3, C = 0.95, alpha .5
     "closest_available-night-no_interrupt": [
         "matching.policy='closest_available'", "charging.threshold='night'",
@@ -39,13 +40,27 @@ CONFIGS = {
         "fleet.initial_soc_min=0.0", "fleet.initial_soc_max=0.03", "matching.reserve='none'",
         "chargers.count=3", "chargers.placement='uniform'", "charging.alpha=1"],
 }
+# quick.toml made small enough for SUMO on the grid (the "grid" fixture, bounds inside it)
+SUMO_BASE = ["travel.model='sumo'", "sumo.snap_max_m=100.0", "start=2024-05-01T08:00:00",
+             "duration_h=1.0", "seed=3", "fleet.size=30", "chargers.count=4", "chargers.posts=2",
+             "demand.rate_per_min=2.0", "demand.bounds=[40.7505, 40.7620, -73.9885, -73.9740]"]
+SUMO = {
+    "sumo-power_of_d-driving_available": [
+        "matching.available='idle_charging_waiting_driving'"],
+    "sumo-closest_available-night-no_interrupt": [
+        "matching.policy='closest_available'", "charging.threshold='night'",
+        "charging.interruption=false", "fleet.initial_soc_min=0.3",
+        "fleet.initial_soc_max=0.5", "charging.target_soc=0.6"],   # charges end within the hour
+}
+CONFIGS = {**{name: ("teleport", o) for name, o in TELEPORT.items()},
+           **{name: ("sumo", [*SUMO_BASE, *o]) for name, o in SUMO.items()}}
 
 
 class Run:
     """A finished run folder, its tables loaded."""
 
-    def __init__(self, run_dir: Path):
-        self.dir = run_dir
+    def __init__(self, name: str, run_dir: Path):
+        self.name, self.dir = name, run_dir
         self.scenario = load_scenario(run_dir / "scenario.toml")
         self.kpis = json.loads((run_dir / "kpis.json").read_text())
         self.events = pd.read_parquet(run_dir / "events.parquet")
@@ -59,21 +74,31 @@ class Run:
         return self.events[self.events["kind"].isin(["car", "interrupt"])]
 
 
-@pytest.fixture(scope="module", params=list(CONFIGS), ids=list(CONFIGS))
+@pytest.fixture(scope="module", params=[
+    pytest.param(name, marks=[pytest.mark.sumo] if model == "sumo" else [])
+    for name, (model, _) in CONFIGS.items()])
 def run(request, tmp_path_factory) -> Run:
     name = request.param
-    scenario = load_scenario(QUICK, [*CONFIGS[name], "output.plots=false"])
+    model, overrides = CONFIGS[name]
+    if model == "sumo":
+        overrides = [*overrides, f"sumo.net='{request.getfixturevalue('grid')}'"]
+    scenario = load_scenario(QUICK, [*overrides, "output.plots=false"])
     out = tmp_path_factory.mktemp(name)
     run_scenario(scenario, out=out, progress=False)
-    return Run(out)
+    return Run(name, out)
 
 
 def test_the_configurations_exercise_what_they_are_meant_to(run):
-    k, name = run.kpis, run.dir.name
-    assert k["requests"] > 500 and k["completed"] > 0
+    k, name = run.kpis, run.name
+    assert k["travel_model"] == CONFIGS[name][0] and k["completed"] > 0
+    assert k["requests"] > (100 if name.startswith("sumo") else 500)
+    if name.startswith("sumo"):
+        assert k["sumo_legs"] > 0
+    if name.startswith("sumo-power_of_d"):
+        assert k["drives_to_charger_interrupted"] > 0
     if name.startswith("power_of_d"):
         assert k["charges_interrupted"] > 0 and k["left_queue"] > 0
-    if name.startswith("closest_available-night"):
+    if "closest_available-night" in name:
         assert k["charges_interrupted"] == k["left_queue"] == 0
         assert k["drives_to_charger_interrupted"] == 0
         assert (run.events["kind"] == "interrupt").sum() == 0
@@ -86,10 +111,12 @@ def test_the_configurations_exercise_what_they_are_meant_to(run):
 
 # -- trips ------------------------------------------------------------------------------------
 
-def test_every_trip_ends_completed_or_reneged_exactly_once(run):
+def test_every_trip_ends_exactly_once(run):
+    """Completed or reneged (or failed, when SUMO could not route a leg): trips are conserved."""
     trips, k = run.trips, run.kpis
-    assert set(trips["outcome"].astype(str)) <= {"COMPLETED", "RENEGED"}
-    assert k["completed"] + k["reneged"] == k["requests"] == len(trips)
+    ends = {"COMPLETED", "RENEGED"} | ({"FAILED"} if k["travel_model"] == "sumo" else set())
+    assert set(trips["outcome"].astype(str)) <= ends
+    assert k["completed"] + k["reneged"] + k["failed"] == k["requests"] == len(trips)
     rows = run.events[run.events["kind"] == "trip"]
     assert sorted(rows["trip"].unique()) == list(range(len(trips)))
     terminal = rows[rows["state"].isin(["COMPLETED", "RENEGED", "FAILED"])]
@@ -121,6 +148,14 @@ def test_requests_arrive_in_the_horizon_and_trips_finish_after_it(run):
 
 
 # -- cars -------------------------------------------------------------------------------------
+
+def test_legs_of_a_car_never_overlap(run):
+    legs = run.legs.sort_values(["car", "start_s", "end_s"], kind="stable")
+    assert (legs["end_s"] >= legs["start_s"]).all()
+    same_car = legs["car"].to_numpy()[1:] == legs["car"].to_numpy()[:-1]
+    gap = legs["start_s"].to_numpy()[1:] - legs["end_s"].to_numpy()[:-1]
+    assert (gap[same_car] >= 0).all(), legs[1:][same_car & (gap < 0)].head()
+
 
 def test_soc_stays_in_zero_one(run):
     soc = run.events["soc"].dropna()
@@ -240,22 +275,3 @@ def test_energy_balance_per_car_from_the_files(run):
     driven = run.legs.groupby("car")["distance_mi"].sum().reindex(first.index, fill_value=0.0)
     error = first + charged - driven * kwh_per_mi - last
     assert np.abs(error).max() < 1e-6
-
-
-@pytest.mark.parametrize("name", ["power_of_d-always-interrupt",
-                                  "adaptive-driving_available-alpha0", "nearly_empty_batteries"])
-def test_energy_balance_per_car_on_the_simulation(name):
-    sim = prepared_sim(QUICK, CONFIGS[name])
-    sim.run(sim.scenario.duration_s, sim.scenario.output.timeseries_step_s)
-    f = sim.fleet
-    final = f.soc * f.battery_kwh
-    assert np.abs(f.initial_kwh + f.charged_kwh - f.consumed_kwh - final).max() < 1e-6
-    assert (f.soc >= 0).all() and (f.soc <= 1).all()
-    assert (sim.chargers.occupancy <= sim.chargers.posts).all()
-    assert (sim.chargers.occupancy == np.bincount(
-        f.charger[f.state == CarState.CHARGING], minlength=sim.chargers.size)).all()
-    assert (sim.chargers.driving_to == np.bincount(
-        f.charger[f.state == CarState.DRIVING_TO_CHARGER], minlength=sim.chargers.size)).all()
-    queued = sorted(c for q in sim.chargers.queue for c in q)
-    assert queued == np.flatnonzero(f.state == CarState.WAITING_FOR_CHARGER).tolist()
-    assert sim.trips_in_progress == 0

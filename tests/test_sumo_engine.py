@@ -9,7 +9,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
 from evsumo.engine.run import run_scenario
 from evsumo.errors import EvsumoError
 from evsumo.output.kpis import format_table
@@ -62,26 +61,6 @@ def test_every_file_of_a_sumo_run_is_in_its_manifest_and_a_known_run_file(run):
     assert json.loads((run.run_dir / MANIFEST).read_text())["files"] == names
     assert set(names) <= set(RUN_FILES)
     assert {filename for _, filename in OUTPUTS.values()} <= set(RUN_FILES)
-
-
-def test_sumo_run_passes_engine_invariants(run):
-    events = pd.read_parquet(run.run_dir / "events.parquet")
-    trips = pd.read_parquet(run.run_dir / "trips.parquet")
-    k = run.kpis
-    assert k["travel_model"] == "sumo" and k["sumo_legs"] > 0 and k["completed"] > 0
-    terminal = events[(events.kind == "trip") & events.state.isin(["COMPLETED", "RENEGED",
-                                                                     "FAILED"])]
-    assert terminal.groupby("trip").size().eq(1).all()
-    assert len(terminal) == len(trips)
-    cars = events[events.kind == "car"]
-    assert cars.soc.between(0, 1).all()
-    for _, rows in cars.groupby("car", sort=False):
-        states = [CarState[s] for s in rows.state]
-        for a, b in zip([CarState.IDLE] + states[:-1], states, strict=True):
-            assert b in LEGAL_CAR_TRANSITIONS[a], (a, b)
-    balance = (k["energy_initial_kwh"] + k["energy_charged_kwh"] - k["energy_consumed_kwh"]
-               - k["energy_final_kwh"])
-    assert abs(balance) < 1e-6
 
 
 def test_sumo_legs_carry_sumo_time_beside_teleport_estimate(run):

@@ -10,13 +10,11 @@ protocol: a policy class that subclasses its protocol inherits them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import NamedTuple, Protocol
 
 import numpy as np
 
 from evsumo.domain.fleet import Chargers, Fleet
-from evsumo.policies.config import ChargingConfig, MatchingConfig
 
 
 class Candidates(NamedTuple):
@@ -76,8 +74,3 @@ class ChargerChoice(Protocol):
         when none is acceptable."""
         ...
 
-
-AvailableSetFactory = Callable[[MatchingConfig, np.random.Generator], AvailableSet]
-SelectorFactory = Callable[[MatchingConfig, np.random.Generator], Selector]
-ThresholdFactory = Callable[[ChargingConfig, np.random.Generator], Threshold]
-ChargerChoiceFactory = Callable[[ChargingConfig, np.random.Generator], ChargerChoice]

@@ -8,36 +8,27 @@ no run state ever lives here.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Generic, TypeVar
 
 from evsumo.errors import EvsumoError
-from evsumo.policies.protocols import (
-    AvailableSetFactory,
-    ChargerChoiceFactory,
-    SelectorFactory,
-    ThresholdFactory,
-)
-
-Factory = TypeVar("Factory", bound=Callable)
 
 
-class Registry(Generic[Factory]):
-    """A named table of policy factories (each ``factory(cfg, rng)``, see policies/protocols.py)."""
+class Registry:
+    """A named table of policy factories, each ``factory(cfg, rng)`` (policies/protocols.py)."""
 
     def __init__(self, kind: str):
         self.kind = kind
-        self._items: dict[str, Factory] = {}
+        self._items: dict[str, Callable] = {}
 
-    def register(self, name: str) -> Callable[[Factory], Factory]:
+    def register(self, name: str) -> Callable:
         """Decorator: register ``obj`` under ``name`` (re-registering a name is an error)."""
-        def decorate(obj: Factory) -> Factory:
+        def decorate(obj):
             if name in self._items and self._items[name] is not obj:
                 raise ValueError(f"{self.kind} {name!r} is already registered")
             self._items[name] = obj
             return obj
         return decorate
 
-    def get(self, name: str) -> Factory:
+    def get(self, name: str) -> Callable:
         """The factory registered as ``name``, or a clear error listing the known names."""
         try:
             return self._items[name]
@@ -50,7 +41,7 @@ class Registry(Generic[Factory]):
         return sorted(self._items)
 
 
-AVAILABLE_SETS: Registry[AvailableSetFactory] = Registry("available-set filter")
-SELECTORS: Registry[SelectorFactory] = Registry("matching policy")
-THRESHOLDS: Registry[ThresholdFactory] = Registry("charging threshold")
-CHARGER_CHOICES: Registry[ChargerChoiceFactory] = Registry("charger choice")
+AVAILABLE_SETS = Registry("available-set filter")
+SELECTORS = Registry("matching policy")
+THRESHOLDS = Registry("charging threshold")
+CHARGER_CHOICES = Registry("charger choice")

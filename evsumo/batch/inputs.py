@@ -77,11 +77,11 @@ def run_inputs(scenario: Scenario) -> dict[str, Path]:
 def file_sha256(path: Path, cache: HashCache | None = None) -> str | None:
     """SHA-256 of a file's content, of a folder's files (names and contents), None if absent."""
     if path.is_dir():
-        digest = hashlib.sha256()
+        folder = hashlib.sha256()
         for member in sorted(p for p in path.rglob("*") if p.is_file()):
-            digest.update(f"{member.relative_to(path).as_posix()}\0".encode())
-            digest.update(bytes.fromhex(file_sha256(member, cache) or ""))
-        return digest.hexdigest()
+            folder.update(f"{member.relative_to(path).as_posix()}\0".encode())
+            folder.update(bytes.fromhex(file_sha256(member, cache) or ""))
+        return folder.hexdigest()
     try:
         stat = path.stat()
     except OSError:

@@ -52,7 +52,8 @@ def runs_frame(runs: list[RunSpec], outcomes: list[RunOutcome]) -> pd.DataFrame:
     rows = []
     for spec, out in zip(runs, outcomes, strict=True):
         params = dict(spec.params)
-        row = {"run": spec.name, "group": spec.group, "scenario": str(spec.scenario)}
+        row: dict[str, object] = {"run": spec.name, "group": spec.group,
+                                  "scenario": str(spec.scenario)}
         row.update({key: _cell(params.get(key)) for key in keys})
         row.update({"seed": spec.seed if spec.seed is not None else out.seed,
                     "status": out.status, "reused": out.reused, "wall_s": out.wall_s,

@@ -155,7 +155,8 @@ def _cmd_synth(args) -> int:
     rng = np.random.default_rng(args.seed)
     model = learn_demand(args.sample, zones, smoothing=args.smoothing,
                          manhattan_only=args.manhattan_only, rng=rng)
-    trips = model.generate(args.trips_per_day, args.days, _parse_time(args.start, "--start"), rng)
+    trips = model.generate(args.trips_per_day, args.days,
+                           _parse_time(args.start, "--start"), rng)  # type: ignore[arg-type]
     _write_trips(trips, args.out)
     print(f"learned from {model.n_sample:,} sample trips; weekend/weekday volume "
           f"{model.weekend_ratio:.2f}")

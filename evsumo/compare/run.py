@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -89,7 +90,7 @@ def _fleet_positions(scenario: Scenario, size: int, trips: pd.DataFrame):
     return lat, lon
 
 
-def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | None = None,
+def run_compare(path: str | Path | None, overrides: Sequence[str] = (), net: str | None = None,
                 out: str | Path | None = None, progress: bool = False) -> CompareResult:
     """Run ``path`` (a scenario TOML; None = defaults) in both modes and write the report.
 

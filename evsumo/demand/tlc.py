@@ -268,6 +268,7 @@ def _resolve_columns(path: Path, names: Iterable[str]) -> tuple[dict[str, str], 
                     None)
 
     found = {c: find(c) for c in ALIASES}
+    wanted: tuple[str, ...]
     if all(found[c] for c in ZONE_COLUMNS):
         schema, wanted = "zone", COMMON + ZONE_COLUMNS
     elif all(found[c] for c in COORD_COLUMNS):
@@ -281,7 +282,7 @@ def _resolve_columns(path: Path, names: Iterable[str]) -> tuple[dict[str, str], 
         expected = "; ".join(f"{' or '.join(ALIASES[c])} ({c})" for c in missing)
         raise EvsumoError(f"{path}: not a TLC trip file ({schema} schema), missing column(s) "
                           f"{expected}")
-    return {c: found[c] for c in wanted}, schema
+    return {c: found[c] for c in wanted}, schema  # type: ignore[misc]  # none missing here
 
 
 def check_columns(path: Path, names: Iterable[str]) -> str:

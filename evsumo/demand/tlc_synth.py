@@ -282,7 +282,8 @@ def _od_weights(pu, do, period, zones: TaxiZones, smoothing: float) -> np.ndarra
 def _hourly_share(clock_hour: np.ndarray, weekend: np.ndarray) -> np.ndarray:
     """Per day type, the share of trips in each hour (a day type absent from the sample
     borrows the other's profile)."""
-    counts = np.stack([np.bincount(clock_hour[weekend == k], minlength=24) for k in (0, 1)])
+    counts: np.ndarray = np.stack([np.bincount(clock_hour[weekend == k], minlength=24)
+                                   for k in (0, 1)])
     counts = counts.astype(float)
     for k in (0, 1):
         if counts[k].sum() == 0:

@@ -250,7 +250,7 @@ class Simulation:
         origin, dest = (f.lat[car], f.lon[car]), (d.dropoff_lat[trip], d.dropoff_lon[trip])
         if d.recorded_s is not None and d.recorded_s[trip] == d.recorded_s[trip]:   # not NaN
             leg = self.travel.drive_recorded(car, "trip", origin, dest,
-                                             float(d.recorded_mi[trip]),
+                                             float(d.recorded_mi[trip]),  # type: ignore[index]
                                              float(d.recorded_s[trip]))
         else:
             leg = self.travel.drive(car, "trip", origin, dest)

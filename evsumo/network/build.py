@@ -68,7 +68,7 @@ class Recipe:
 
     def to_toml(self) -> dict:
         """The recipe as a TOML document (the inverse of :func:`load_recipe`)."""
-        source = {"place": self.place, "data_file": self.data_file}
+        source: dict[str, object] = {"place": self.place, "data_file": self.data_file}
         if self.bounds:
             source["bounds"] = list(self.bounds)
         return {
@@ -266,7 +266,8 @@ def download_osm(place: str, bounds: tuple[float, ...], dest: Path, name: str = 
         if place:
             graph = ox.graph_from_place(place, network_type="drive", simplify=False)
         else:
-            graph = ox.graph_from_bbox(tuple(bounds), network_type="drive", simplify=False)
+            graph = ox.graph_from_bbox(tuple(bounds),  # type: ignore[arg-type]  # 4 numbers
+                                       network_type="drive", simplify=False)
         dest.parent.mkdir(parents=True, exist_ok=True)
         plain = dest.with_suffix("")
         ox.io.save_graph_xml(graph, filepath=plain)
@@ -467,8 +468,8 @@ def grid_network(out: Path, number: int = 6, length: float = 200.0, lat: float =
     proj = f"+proj=utm +zone={zone} +ellps=WGS84 +datum=WGS84 +units=m +no_defs"
     east, north = pyproj.Proj(proj)(lon, lat)
     text = out.read_text()
-    location = re.search(r"<location [^>]*/>", text).group(0)
-    conv = re.search(r'convBoundary="([^"]*)"', location).group(1)
+    location = re.search(r"<location [^>]*/>", text).group(0)  # type: ignore[union-attr]
+    conv = re.search(r'convBoundary="([^"]*)"', location).group(1)  # type: ignore[union-attr]
     fixed = (f'<location netOffset="{-east:.2f},{-north:.2f}" convBoundary="{conv}" '
              f'origBoundary="{lon:.6f},{lat:.6f},{lon:.6f},{lat:.6f}" projParameter="{proj}"/>')
     out.write_text(text.replace(location, fixed))

@@ -69,6 +69,7 @@ class RoadIndex:
         self.edge_length = np.array(lengths)
         self._index = {e: i for i, e in enumerate(ids)}
         self._shapes = shapes
+        seg_edge: list[int]
         samples, seg_edge, seg_start, seg_a, seg_b, scale = [], [], [], [], [], []
         seg_of_sample = []
         for i, shape in enumerate(shapes):

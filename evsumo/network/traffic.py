@@ -279,7 +279,7 @@ def probe_speed(net_file: Path, od: pd.DataFrame, *, rate_per_h: float = 0.0,
         env.run(until=finished)
         unfinished = len(driving)
         for leg in driving.values():  # still driving: speed so far (0 if it has not moved)
-            so_far = travel.where(leg)
+            so_far = travel.where(leg)  # type: ignore[arg-type]
             speeds.append(so_far.distance_mi / (so_far.duration_s / 3600.0)
                           if so_far.duration_s > 0 else 0.0)
         running = int(travel._sumo.vehicle.getIDCount()) if travel._sumo else 0

@@ -51,7 +51,7 @@ class Recorder:
     def event_table(self) -> pd.DataFrame:
         floats = np.frombuffer(self._event_floats, np.float64).reshape(-1, 4)
         ints = np.frombuffer(self._event_ints, np.int64).reshape(-1, 4)
-        pairs = sorted(self._event_codes, key=self._event_codes.get)
+        pairs = sorted(self._event_codes, key=self._event_codes.get)  # type: ignore[arg-type]
         codes = ints[:, 0]
         columns = {"time_s": floats[:, 0].copy()}
         for i, col in enumerate(("kind", "state")):

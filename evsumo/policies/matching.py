@@ -87,7 +87,7 @@ class AdaptivePowerOfD(Selector):
     def __init__(self, cfg: MatchingConfig, rng: np.random.Generator):
         self.d = int(cfg.adaptive_start_d)
         self.cfg = cfg
-        self.trajectory = [(0.0, self.d)]
+        self.trajectory: list[tuple[float, int]] = [(0.0, self.d)]
         self._share_sum = 0.0
         self._arrivals = 0
         self._dropped = 0

@@ -270,7 +270,7 @@ def scenario_to_dict(scenario: Scenario) -> dict:
         if dataclasses.is_dataclass(value):
             value = {k: (list(map(list, v)) if k == "schedule" else
                          list(v) if isinstance(v, tuple) else v)
-                     for k, v in dataclasses.asdict(value).items()}
+                     for k, v in dataclasses.asdict(value).items()}  # type: ignore[arg-type]
         out[f.name] = value
     return out
 

@@ -16,7 +16,7 @@ from evsumo.region import NYC_BOUNDS
 
 def _f(default, doc: str, check=None, choices=None):
     """A documented dataclass field; ``check`` is ``(predicate, message)``."""
-    meta = {"doc": doc}
+    meta: dict[str, object] = {"doc": doc}
     if check is not None:
         meta["check"] = check
     if choices is not None:

@@ -10,9 +10,11 @@ from tiny_sim import LAT0, LON0, tiny_sim
 
 from evsumo.domain.fleet import Fleet
 from evsumo.domain.states import CarState, TripState
+from evsumo.engine import setup
 from evsumo.engine.setup import matching_config
+from evsumo.errors import EvsumoError
 from evsumo.policies import AVAILABLE_SETS, SELECTORS
-from evsumo.policies.protocols import Candidates
+from evsumo.policies.protocols import Candidates, Selector
 from evsumo.scenario.load import scenario_from_dict
 
 S = CarState
@@ -339,3 +341,32 @@ def test_power_of_d_ranks_a_charging_car_by_its_soc_now():
     assert soc_now(sim, 0) > sim.fleet.soc[1]
     sim.match(0)
     assert sim.rec.trip_car[0] == 0
+
+
+# -- user selectors: the protocol ---------------------------------------------------------------
+
+@SELECTORS.register("test_nearest_without_hooks")
+class NearestWithoutHooks:
+    """select() only: not a Selector (no after_arrival, no trajectory)."""
+
+    def __init__(self, cfg, rng):
+        pass
+
+    def select(self, cand: Candidates) -> int:
+        return int(cand.nearest(1)[0]) if cand.car.size else -1
+
+
+@SELECTORS.register("test_nearest_subclassing")
+class NearestSubclassing(Selector, NearestWithoutHooks):
+    """The same, subclassing the protocol: the optional hooks are inherited."""
+
+
+def test_a_selector_must_implement_the_protocol_and_subclassing_gives_the_hooks():
+    rng = setup.rng_streams(1)["matching"]
+    bad = scenario_from_dict({}, ["matching.policy='test_nearest_without_hooks'"])
+    with pytest.raises(EvsumoError, match="'test_nearest_without_hooks' does not implement the "
+                                          "Selector protocol"):
+        setup.build_policies(bad, rng)
+    good = scenario_from_dict({}, ["matching.policy='test_nearest_subclassing'"])
+    selector = setup.build_policies(good, rng).selector
+    assert selector.trajectory is None and selector.after_arrival(None, 0.0, True) is None

@@ -15,6 +15,7 @@ from evsumo.errors import EvsumoError
 from evsumo.geo import to_local_xy_mi
 from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
 from evsumo.policies.config import ChargingConfig, MatchingConfig
+from evsumo.policies.protocols import AvailableSet, ChargerChoice, Selector, Threshold
 from evsumo.region import check_coordinates, check_in_region
 from evsumo.scenario.model import MAX_POSTS, Scenario
 from evsumo.travel.base import TravelModel
@@ -257,12 +258,23 @@ def charging_config(scenario: Scenario) -> ChargingConfig:
 
 
 def build_policies(scenario: Scenario, rng: np.random.Generator) -> Policies:
-    """Instantiate the registered policies the scenario names, each as ``factory(cfg, rng)``."""
+    """Instantiate the registered policies the scenario names, each as ``factory(cfg, rng)``;
+    one that does not implement its kind's protocol is an error naming it."""
     m, c = scenario.matching, scenario.charging
     match_cfg, charge_cfg = matching_config(scenario), charging_config(scenario)
-    return Policies(
+    policies = Policies(
         available=AVAILABLE_SETS.get(m.available)(match_cfg, rng),
         selector=SELECTORS.get(m.policy)(match_cfg, rng),
         threshold=THRESHOLDS.get(c.threshold)(charge_cfg, rng),
         charger_choice=CHARGER_CHOICES.get(c.charger_choice)(charge_cfg, rng),
     )
+    for policy, protocol, registry, name in [
+            (policies.available, AvailableSet, AVAILABLE_SETS, m.available),
+            (policies.selector, Selector, SELECTORS, m.policy),
+            (policies.threshold, Threshold, THRESHOLDS, c.threshold),
+            (policies.charger_choice, ChargerChoice, CHARGER_CHOICES, c.charger_choice)]:
+        if not isinstance(policy, protocol):
+            raise EvsumoError(f"{registry.kind} {name!r} does not implement the "
+                              f"{protocol.__name__} protocol (evsumo.policies.protocols; subclass "
+                              f"it to inherit the optional hooks)")
+    return policies

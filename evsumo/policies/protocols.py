@@ -5,12 +5,13 @@ its kind (:class:`MatchingConfig` for available-set filters and selectors,
 :class:`ChargingConfig` for thresholds and charger choices) and ``rng`` the run's seeded policy
 stream (the built-in policies other than power-of-d never draw from it). A class whose
 ``__init__`` takes ``(cfg, rng)`` is such a factory. Optional hooks have a default in the
-protocol: a policy class that subclasses its protocol inherits them.
+protocol: a policy class that subclasses its protocol inherits them. The engine's set-up refuses
+a policy that does not implement its protocol.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -33,6 +34,7 @@ class Candidates(NamedTuple):
         return part[np.lexsort((self.car[part], self.pickup_s[part]))]
 
 
+@runtime_checkable
 class AvailableSet(Protocol):
     """First matching decision (paper §5.1.1): which cars count as available for dispatch."""
 
@@ -41,6 +43,7 @@ class AvailableSet(Protocol):
         ...
 
 
+@runtime_checkable
 class Selector(Protocol):
     """Second matching decision (paper §5.1.2): which available car serves a request."""
 
@@ -57,6 +60,7 @@ class Selector(Protocol):
         Optional: the default does nothing."""
 
 
+@runtime_checkable
 class Threshold(Protocol):
     """The charging threshold C(t) (paper §5.2.1): idle cars with SoC ≤ C(t) go to charge."""
 
@@ -65,6 +69,7 @@ class Threshold(Protocol):
         ...
 
 
+@runtime_checkable
 class ChargerChoice(Protocol):
     """Which station each car sent to charge drives to (paper §5.2.3)."""
 

@@ -1,4 +1,4 @@
-"""Vectorised great-circle and Manhattan distances in miles."""
+"""Vectorised great-circle and Manhattan distances in miles, and uniform points on the sphere."""
 
 from __future__ import annotations
 
@@ -48,6 +48,13 @@ def manhattan_mi_scalar(lat0: float, lon0: float, lat1: float, lon1: float) -> f
 
 DISTANCES = {"haversine": haversine_mi, "manhattan": manhattan_mi}
 SCALAR_DISTANCES = {"haversine": haversine_mi_scalar, "manhattan": manhattan_mi_scalar}
+
+
+def uniform_on_sphere(n: int, bounds, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` points uniform on the sphere inside ``(lat_min, lat_max, lon_min, lon_max)``."""
+    lat_min, lat_max, lon_min, lon_max = bounds
+    z = rng.uniform(np.sin(np.radians(lat_min)), np.sin(np.radians(lat_max)), n)
+    return np.degrees(np.arcsin(z)), rng.uniform(lon_min, lon_max, n)
 
 
 def to_local_xy_mi(lat, lon, lat_ref: float) -> np.ndarray:

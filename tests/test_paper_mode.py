@@ -112,7 +112,7 @@ def test_uniform_near_pickups_keeps_only_sites_within_the_drive_of_a_pickup():
     rng = np.random.default_rng(3)
     pickups = pd.DataFrame({"pickup_lat": [40.70, 40.80, 40.80],
                             "pickup_lon": [-74.00, -73.90, -74.00]})
-    lat, lon = uniform_near_pickups(50, pickups, 0.37, rng)
+    lat, lon = uniform_near_pickups(50, pickups, 0.37, rng, TeleportTravel())
     assert len(lat) == 50
     nearest = manhattan_mi(lat[:, None], lon[:, None], pickups.pickup_lat.to_numpy(),
                            pickups.pickup_lon.to_numpy()).min(axis=1)

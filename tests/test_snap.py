@@ -8,7 +8,7 @@ import sumolib
 
 from evsumo.errors import EvsumoError
 from evsumo.network.build import build_network, grid_network
-from evsumo.network.snap import RoadIndex
+from evsumo.travel.sumo_snap import RoadIndex
 
 pytestmark = pytest.mark.sumo
 

@@ -25,6 +25,8 @@ def test_factor_of_the_local_hour():
 
 
 def test_speed_factor_follows_the_hour(tmp_path: Path):
+    import libsumo
+
     grid = grid_network(tmp_path / "grid.net.xml", 4, 200.0)
     hourly = [1.0] * 24
     hourly[8] = 0.5
@@ -44,7 +46,7 @@ def test_speed_factor_follows_the_hour(tmp_path: Path):
             travel.place(c, *a)
             leg = travel.drive(c, "trip", a, b)
             yield env.timeout(travel.step_s * 2)
-            factors[c] = travel._sumo.vehicle.getSpeedFactor(leg.extra["vid"])
+            factors[c] = libsumo.vehicle.getSpeedFactor(leg.vid)
             yield leg.done
 
         for c in range(6):

@@ -137,11 +137,11 @@ def test_interrupted_leg_reroutes_from_its_actual_edge(grid, harness):
     assert not leg.done.triggered
     r = h.travel.interrupt(leg)
     edge, pos = h.travel.road_position(7)
-    assert edge in leg.extra["edges"] and edge != "A0A1"
+    assert edge in leg.edges and edge != "A0A1"
     assert 0.1 < r.distance_mi * 1609.344 < 60 * 14  # drove, but not faster than the limit
     assert r.duration_s == 60.0
     nxt = h.travel.drive(7, "pickup", (r.lat, r.lon), pickup)
-    assert nxt.extra["edges"][0] == edge and nxt.extra["origin_road"] == (edge, pos)
+    assert nxt.edges[0] == edge and nxt.origin_road == (edge, pos)
     h.env.run(until=600)
     assert not leg.done.triggered  # the interrupted leg never fires
     assert nxt.done.triggered and nxt.done.value.failed is None
@@ -171,7 +171,7 @@ def test_vanished_vehicle_is_detected(grid, harness):
     h.env.run(until=30)
     import libsumo
 
-    libsumo.vehicle.remove(leg.extra["vid"])  # SUMO drops the car behind our back
+    libsumo.vehicle.remove(leg.vid)  # SUMO drops the car behind our back
     h.env.run(until=60)
     assert leg.done.value.failed == "vanished"
     assert h.travel.stats()["vanished_vehicles"] == 1
@@ -274,7 +274,7 @@ def test_car_removed_by_a_step_listener_is_a_failed_leg(grid, harness):
     a, b = h.point("A0A1", 10.0), h.point("E4E5", 150.0)
     h.travel.place(0, *a)
     leg = h.travel.drive(0, "pickup", a, b)
-    listener = libsumo.addStepListener(RemoveAt(leg.extra["vid"], 40.0))
+    listener = libsumo.addStepListener(RemoveAt(leg.vid, 40.0))
     try:
         h.env.run(until=600)
     finally:
@@ -377,7 +377,7 @@ def test_car_removed_after_a_collision_fails_with_collision(grid, harness):
     h.travel.place(0, *a)
     leg = h.travel.drive(0, "trip", a, b)
     h.env.run(until=3)
-    vid = leg.extra["vid"]
+    vid = leg.vid
     libsumo.vehicle.setSpeedMode(vid, 0)  # ignore safe gaps: drive into the stopped car
     libsumo.vehicle.setSpeed(vid, 13.0)
     h.env.run(until=600)

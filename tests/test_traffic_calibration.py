@@ -9,17 +9,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from evsumo.errors import EvsumoError
-from evsumo.network.build import grid_network
-from evsumo.network.traffic import (
+from evsumo.calibration.traffic import (
     ProbeResult,
     calibrate_traffic,
     factor_for_speed,
     fit_curve,
-    load_profile,
     parse_hours,
     probe_speed,
 )
+from evsumo.errors import EvsumoError
+from evsumo.network.build import file_sha256, grid_network
+from evsumo.network.traffic import load_profile
 from evsumo.travel.sumo_background import BackgroundTraffic
 from evsumo.travel.sumo_speed import SPEED_FACTOR_RANGE
 
@@ -119,8 +119,6 @@ def test_calibrate_on_grid(tmp_path, data_dir, grid):
 
 
 def test_profile_file_format(tmp_path):
-    from evsumo.network.traffic import file_sha256
-
     net = tmp_path / "n" / "n.net.xml"
     net.parent.mkdir()
     net.write_text("<net/>")
@@ -148,7 +146,6 @@ def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
     import gzip
 
     from evsumo.engine.run import run_scenario
-    from evsumo.network.traffic import file_sha256
     from evsumo.scenario import load_scenario
 
     root = tmp_path / "networks"

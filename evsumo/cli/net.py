@@ -100,7 +100,7 @@ def _add_calibrate_traffic(subparsers) -> None:
 
 
 def _cmd_calibrate_traffic(args: argparse.Namespace) -> int:
-    from evsumo.network.traffic import calibrate_traffic, parse_hours
+    from evsumo.calibration.traffic import calibrate_traffic, parse_hours
 
     result = calibrate_traffic(args.name, args.trips, hours=parse_hours(args.hours),
                                tolerance=args.tolerance, probes=args.probes,

@@ -38,6 +38,7 @@ from evsumo.output.manifest import MANIFEST
 from evsumo.output.run_folder import check_output_dir, make_dir
 from evsumo.scenario import load_scenario
 from evsumo.scenario.model import Scenario
+from evsumo.travel.factory import make_travel
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,8 @@ def write_inputs(sumo_dir: Path, inputs: Path) -> pd.DataFrame:
 def _fleet_positions(scenario: Scenario, size: int, trips: pd.DataFrame):
     """The initial car positions a run of ``scenario`` on ``trips`` draws (before snapping)."""
     rng = setup.rng_streams(scenario.seed)["fleet"]
-    lat, lon, _ = setup.car_positions(scenario, size, trips, rng)
+    space = make_travel(scenario, scenario.seed)  # not started: only its random points
+    lat, lon, _ = setup.car_positions(scenario, size, trips, rng, space)
     return lat, lon
 
 

@@ -6,13 +6,7 @@ import numpy as np
 import pandas as pd
 
 from evsumo.demand.schema import validate_trips
-
-
-def uniform_on_sphere(n: int, bounds, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` points uniform on the sphere inside ``(lat_min, lat_max, lon_min, lon_max)``."""
-    lat_min, lat_max, lon_min, lon_max = bounds
-    z = rng.uniform(np.sin(np.radians(lat_min)), np.sin(np.radians(lat_max)), n)
-    return np.degrees(np.arcsin(z)), rng.uniform(lon_min, lon_max, n)
+from evsumo.geo import uniform_on_sphere
 
 
 def poisson_trips(rate_per_min: float, duration_s: float, bounds,

@@ -77,12 +77,11 @@ def prepare_simulation(scenario: Scenario, env: simpy.Environment, travel, trips
     if trips.empty:
         raise EvsumoError("demand: every trip has an end off the road network")
     size = setup.fleet_size(scenario, trips, travel)
-    lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"])
+    lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"], travel)
     lat, lon = setup.snap_sites(lat, lon, travel, setup.site_label(scenario, "chargers"))
-    p = 1 if scenario.travel.distance == "manhattan" else 2
     chargers = Chargers(lat, lon, posts, lat_ref=float(np.mean(trips.pickup_lat)),
-                        minkowski_p=p)
-    car_lat, car_lon, car_soc = setup.car_positions(scenario, size, trips, rng["fleet"])
+                        minkowski_p=travel.ranking_minkowski_p)
+    car_lat, car_lon, car_soc = setup.car_positions(scenario, size, trips, rng["fleet"], travel)
     car_lat, car_lon = setup.snap_sites(car_lat, car_lon, travel, setup.site_label(scenario,
                                                                                   "fleet"))
     fleet = setup.build_fleet(scenario, car_lat, car_lon, rng["fleet"], car_soc)
@@ -152,7 +151,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
 
 
 def _stop(bar, travel) -> None:
-    """Close the progress bar and the travel model (SUMO writes its last files then)."""
+    """Close the progress bar and the travel model (which writes its last files then)."""
     try:
         if bar is not None:
             bar.close()

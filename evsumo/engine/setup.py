@@ -6,7 +6,6 @@ import numpy as np
 import pandas as pd
 
 from evsumo.demand.schema import REQUIRED
-from evsumo.demand.synthetic import uniform_on_sphere
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.engine.simulation import Demand, Policies
 from evsumo.errors import EvsumoError
@@ -63,9 +62,11 @@ def _bounds(scenario: Scenario, trips: pd.DataFrame):
 
 
 def uniform_near_pickups(count: int, trips: pd.DataFrame, max_mi: float,
-                         rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` points uniform over the pickups' bounding box, each kept only if some pickup
-    is within ``max_mi`` straight-line Manhattan miles (points drawn in batches until enough)."""
+                         rng: np.random.Generator, travel: TravelModel
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` of the travel model's random points over the pickups' bounding box, each kept
+    only if some pickup is within ``max_mi`` straight-line Manhattan miles (points drawn in
+    batches until enough)."""
     from scipy.spatial import cKDTree
 
     plat, plon = trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy()
@@ -74,7 +75,7 @@ def uniform_near_pickups(count: int, trips: pd.DataFrame, max_mi: float,
     tree = cKDTree(to_local_xy_mi(plat, plon, lat_ref))
     lat, lon = np.empty(0), np.empty(0)
     for _ in range(1000):
-        la, lo = uniform_on_sphere(max(count, 256), bounds, rng)
+        la, lo = travel.random_points(max(count, 256), bounds, rng)
         dist, _ = tree.query(to_local_xy_mi(la, lo, lat_ref), k=1, p=1,
                              distance_upper_bound=max_mi * (1 + 1e-9))
         keep = np.isfinite(dist)
@@ -85,9 +86,10 @@ def uniform_near_pickups(count: int, trips: pd.DataFrame, max_mi: float,
                       "(raise chargers.near_pickup_min)")
 
 
-def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Generator):
-    """Station sites and posts: random pickups in a percentile window, uniform (anywhere in
-    the bounds or near a pickup), or a file."""
+def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Generator,
+                  travel: TravelModel):
+    """Station sites and posts: random pickups in a percentile window, uniform (the travel
+    model's random points in the bounds or near a pickup), or a file."""
     c = scenario.chargers
     if c.placement == "file":
         path = scenario.resolve(c.file)
@@ -95,11 +97,11 @@ def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Genera
         posts = _posts(table, path) if "posts" in table else np.full(len(table), c.posts)
         return table["lat"].to_numpy(float), table["lon"].to_numpy(float), posts
     if c.placement == "uniform":
-        lat, lon = uniform_on_sphere(c.count, _bounds(scenario, trips), rng)
+        lat, lon = travel.random_points(c.count, _bounds(scenario, trips), rng)
         return lat, lon, np.full(c.count, c.posts)
     if c.placement == "uniform_near_pickups":
         max_mi = c.near_pickup_min / 60.0 * scenario.travel.speed_mph
-        lat, lon = uniform_near_pickups(c.count, trips, max_mi, rng)
+        lat, lon = uniform_near_pickups(c.count, trips, max_mi, rng, travel)
         return lat, lon, np.full(c.count, c.posts)
     lo, hi = c.percentile_bounds
     lat, lon = trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy()
@@ -112,10 +114,11 @@ def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Genera
     return lat[pick], lon[pick], np.full(c.count, c.posts)
 
 
-def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame, rng: np.random.Generator
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Initial car positions: random pickup points, uniform in bounds, or from a file; and the
-    initial SoC when the file has a ``soc`` column (else None: :func:`build_fleet` draws it)."""
+def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame, rng: np.random.Generator,
+                  travel: TravelModel) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Initial car positions: random pickup points, the travel model's random points in the
+    bounds, or from a file; and the initial SoC when the file has a ``soc`` column (else None:
+    :func:`build_fleet` draws it)."""
     f = scenario.fleet
     if f.placement == "file":
         table = _points_file(scenario.resolve(f.placement_file), "fleet.placement_file")
@@ -129,7 +132,7 @@ def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame, rng: np.ra
                 raise EvsumoError(f"fleet placement file {f.placement_file}: soc outside [0, 1]")
         return table["lat"].to_numpy(float)[:size], table["lon"].to_numpy(float)[:size], soc
     if f.placement == "uniform":
-        return (*uniform_on_sphere(size, _bounds(scenario, trips), rng), None)
+        return (*travel.random_points(size, _bounds(scenario, trips), rng), None)
     pick = rng.integers(0, len(trips), size)
     return trips.pickup_lat.to_numpy()[pick], trips.pickup_lon.to_numpy()[pick], None
 

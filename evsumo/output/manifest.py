@@ -15,6 +15,7 @@ from pathlib import Path, PurePosixPath
 
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import write_text
+from evsumo.travel.factory import travel_files
 
 MANIFEST = "manifest.json"
 
@@ -32,21 +33,14 @@ RUN_FILES: dict[str, str] = {
     "fleet_states.png": "the demand-curve stack plot",
     "pickup_times.png": "the pickup-time histogram",
     "chargers.png": "the charger map",
-    "sumo_log.txt": "SUMO's log (SUMO mode)",
-    "sumo_edgedata.xml": "SUMO's hourly edge data (SUMO mode)",
-    "sumo_speed_by_hour.csv": "fleet speeds by hour (SUMO mode)",
-    "sumo_tripinfo.xml": "sumo.outputs",
-    "sumo_fcd.xml": "sumo.outputs",
-    "sumo_summary.xml": "sumo.outputs",
-    "sumo_vehroutes.xml": "sumo.outputs",
-    "sumo_statistics.xml": "sumo.outputs",
+    **travel_files(),  # the travel model's own, e.g. SUMO's log and outputs
     "kpis.json": "the KPIs; written last, with \"partial\" and \"sim_time_s\"",
 }
 
 
 def help_text(width: int = 100) -> str:
     """One paragraph naming the files of a run folder, for ``evsumo run --help``."""
-    names = [n for n in RUN_FILES if not n.startswith("sumo_")]
+    names = [n for n in RUN_FILES if n not in travel_files()]
     text = (f"Results go to a run folder (--out, or <output.dir>/<name>-<time>): "
             f"{', '.join(names)}, sumo_* files in SUMO mode, and {MANIFEST} listing the files "
             f"the run wrote (--overwrite removes only those).")

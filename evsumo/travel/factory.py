@@ -1,6 +1,8 @@
-"""Build the travel model a scenario names."""
+"""Build the travel model a scenario names; the files travel models write."""
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 from evsumo.region import Region
 from evsumo.scenario.model import Scenario
@@ -23,3 +25,10 @@ def make_travel(scenario: Scenario, seed: int) -> TravelModel:
     from evsumo.travel.sumo import SumoTravel  # libsumo is loaded only when asked for
 
     return SumoTravel.from_scenario(scenario, estimator=teleport, seed=seed)
+
+
+def travel_files() -> Mapping[str, str]:
+    """Every file a travel model may write into a run folder, with what it holds."""
+    from evsumo.travel.sumo import SumoTravel
+
+    return {**TeleportTravel.run_files(), **SumoTravel.run_files()}

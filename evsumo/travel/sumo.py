@@ -26,6 +26,8 @@ import time
 import warnings
 import weakref
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,11 +36,12 @@ import simpy
 from evsumo.errors import EvsumoError
 from evsumo.network.build import resolve_net, sumo_binary
 from evsumo.network.load import net_region, read_net
-from evsumo.network.snap import RoadIndex, SnapReport
+from evsumo.network.traffic import load_profile
 from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_arrivals import ArrivalCheck, Seen
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
 from evsumo.travel.sumo_options import check_extra_args, in_run_folder, option_names, option_value
+from evsumo.travel.sumo_snap import RoadIndex, SnapReport
 from evsumo.travel.sumo_speed import HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
 
@@ -54,7 +57,36 @@ OUTPUTS = {
 }
 _EDGEDATA_FILE = "sumo_edgedata.xml"
 LOG_FILE = "sumo_log.txt"
+SPEED_FILE = "sumo_speed_by_hour.csv"
+#: every file a SUMO run may write into its run folder, with what it holds
+RUN_FILES = {
+    LOG_FILE: "SUMO's log (SUMO mode)",
+    _EDGEDATA_FILE: "SUMO's hourly edge data (SUMO mode)",
+    SPEED_FILE: "fleet speeds by hour (SUMO mode)",
+    **{filename: "sumo.outputs" for _, filename in OUTPUTS.values()},
+}
 _MIN_LEG_M = 1.0  # same-edge legs shorter than this complete at once, without SUMO
+#: random_points: batches of redraws of the points off the network before giving up
+_REDRAWS = 100
+
+
+@dataclass(eq=False, slots=True)
+class SumoLeg(Leg):
+    """A leg driven in SUMO, with the model's bookkeeping of it."""
+
+    origin_road: tuple[str, float] = ("", 0.0)  # (edge, pos) the car starts from
+    dest_road: tuple[str, float] = ("", 0.0)    # (edge, pos) of the target
+    vid: str | None = None                      # SUMO vehicle id, once it was added
+    edges: tuple[str, ...] = ()                 # its route
+    teleports: int = 0                          # SUMO teleports of its vehicle
+    result: LegResult | None = None             # how it ended, once it has
+
+
+def _sumo_leg(leg: Leg) -> SumoLeg:
+    """``leg`` as the :class:`SumoLeg` this model made it."""
+    if not isinstance(leg, SumoLeg):
+        raise TypeError(f"SumoTravel was given a leg it did not start: {leg!r}")
+    return leg
 
 
 def _import_libsumo():
@@ -65,7 +97,8 @@ def _import_libsumo():
 
 
 class SumoTravel(TravelModel):
-    """Travel model whose drives are simulated by SUMO; ``estimate`` is the teleport model's."""
+    """Travel model whose drives are simulated by SUMO; ``estimate`` (and so the ranking
+    geometry) is the teleport model's."""
 
     name = "sumo"
 
@@ -90,6 +123,7 @@ class SumoTravel(TravelModel):
         check_extra_args(extra_args)
         self.net_file = Path(net_file)
         self.estimator = estimator
+        self.ranking_minkowski_p = estimator.ranking_minkowski_p
         self.mode, self.step_s, self.routing = mode, float(step_s), routing
         self.snap_max_m, self.gui, self.outputs = float(snap_max_m), gui, tuple(outputs)
         self.background = background or BackgroundTraffic()
@@ -108,7 +142,7 @@ class SumoTravel(TravelModel):
         self._speed = {e.getID(): e.getSpeed() for e in net.getEdges() if e.getFunction() == ""}
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
-        self._driving: dict[str, Leg] = {}  # SUMO vehicle id -> leg
+        self._driving: dict[str, SumoLeg] = {}  # SUMO vehicle id -> leg
         self._snap_reports: list[SnapReport] = []
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
         self._trip_mph: dict[int, list[float]] = {}  # hour -> speeds of trip legs
@@ -143,9 +177,7 @@ class SumoTravel(TravelModel):
         profile = None
         if (s.traffic_profile and bg_file is None and s.background_rate_per_h == 0
                 and not is_file):
-            from evsumo.network.traffic import load_profile  # the calibrated traffic, if any
-
-            profile = load_profile(name, net)
+            profile = load_profile(name, net)  # the calibrated traffic, if any
         start_h = scenario.start.hour + scenario.start.minute / 60.0
         if profile is None:
             traffic = {"background": BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)}
@@ -201,7 +233,7 @@ class SumoTravel(TravelModel):
                         f'</additional>\n')
         return path
 
-    def start(self, env: simpy.Environment, run_dir=None) -> None:
+    def start(self, env: simpy.Environment, run_dir: Path | None = None) -> None:
         """Start SUMO headless (or sumo-gui) and the SimPy process that steps it."""
         self.env = env
         self._run_dir = Path(run_dir) if run_dir is not None else None
@@ -268,6 +300,21 @@ class SumoTravel(TravelModel):
             self._snapped[(la, lo)] = (e, p)
         return res
 
+    def random_points(self, count: int, bounds: tuple[float, float, float, float],
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Points uniform over ``bounds`` within ``snap_max_m`` of a drivable lane: points
+        farther away are drawn again (the first ``count`` draws are those of the teleport
+        model). An error when the box holds no road."""
+        lat, lon = super().random_points(count, bounds, rng)
+        for _ in range(_REDRAWS):
+            off = np.flatnonzero(~self.roads.snap(lat, lon, self.snap_max_m).result.ok)
+            if off.size == 0:
+                return lat, lon
+            lat[off], lon[off] = super().random_points(off.size, bounds, rng)
+        raise EvsumoError(f"uniform placement: points in [{', '.join(f'{b:g}' for b in bounds)}]"
+                          f" keep falling more than sumo.snap_max_m = {self.snap_max_m:g} m from "
+                          f"the roads of {self.net_file.name}; place cars and stations on pickups")
+
     def place(self, car: int, lat: float, lon: float) -> None:
         self._pos[car] = self._road_of(lat, lon)
 
@@ -276,15 +323,15 @@ class SumoTravel(TravelModel):
         return self._pos[car]
 
     def drive(self, car: int, kind: str, origin: tuple[float, float],
-              dest: tuple[float, float]) -> Leg:
+              dest: tuple[float, float]) -> SumoLeg:
         """Insert the car into SUMO on a route to ``dest``; ``leg.done`` fires on arrival."""
         env = self.env
         self._advance_to(env.now)
         est_mi, est_s = self.estimator.estimate(origin[0], origin[1], dest[0], dest[1])
-        leg = Leg(car, kind, env.now, origin, dest, float(est_mi), float(est_s), env.event())
         o_edge, o_pos = self._pos.get(car) or self._road_of(*origin)
         d_edge, d_pos = self._road_of(*dest)
-        leg.extra.update(origin_road=(o_edge, o_pos), dest_road=(d_edge, d_pos))
+        leg = SumoLeg(car, kind, env.now, origin, dest, float(est_mi), float(est_s), env.event(),
+                      origin_road=(o_edge, o_pos), dest_road=(d_edge, d_pos))
         if self._dead:
             return self._fail_now(leg, "sumo_error")
         if o_edge == d_edge and 0.0 <= d_pos - o_pos < _MIN_LEG_M:
@@ -312,7 +359,7 @@ class SumoTravel(TravelModel):
             warnings.warn(f"SUMO refused car {car}'s {kind} leg: {exc}", stacklevel=2)
             return self._fail_now(leg, "sumo_error")
         self._counters["sumo_legs"] += 1
-        leg.extra.update(vid=vid, edges=edges, teleports=0)
+        leg.vid, leg.edges = vid, edges
         self._driving[vid] = leg
         self._check.watch(vid, edges, o_pos, d_pos, self._sumo_t)
         if self._wake is not None and not self._wake.triggered:
@@ -322,30 +369,32 @@ class SumoTravel(TravelModel):
     def where(self, leg: Leg) -> LegResult:
         """Where the car of a running leg is in SUMO now; the vehicle drives on."""
         now = self.env.now
-        vid = leg.extra.get("vid")
+        leg = _sumo_leg(leg)
+        vid = leg.vid
         if vid is None or vid not in self._driving:
-            if "result" in leg.extra:
-                return leg.extra["result"]
+            if leg.result is not None:
+                return leg.result
             edge, pos = self._pos[leg.car]
             return LegResult(0.0, now - leg.start_s, *self.roads.latlon_at(edge, pos))
         try:
             edge, pos, metres = self._where(vid, leg)
         except self._errors:
-            (edge, pos), metres = leg.extra["origin_road"], 0.0
+            (edge, pos), metres = leg.origin_road, 0.0
         lat, lon = self.roads.latlon_at(edge, pos)
         return LegResult(max(metres, 0.0) / METERS_PER_MILE, now - leg.start_s, lat, lon)
 
     def interrupt(self, leg: Leg) -> LegResult:
         """Take the car out of SUMO where it is now; it will be routed from that edge."""
         now = self.env.now
-        vid = leg.extra.get("vid")
+        leg = _sumo_leg(leg)
+        vid = leg.vid
         if vid is None or self._driving.pop(vid, None) is None:
-            if "result" in leg.extra:  # it ended this instant; its event is not processed yet
-                return leg.extra["result"]
+            if leg.result is not None:  # it ended this instant; its event is not processed yet
+                return leg.result
             edge, pos = self._pos[leg.car]
             return LegResult(0.0, now - leg.start_s, *self.roads.latlon_at(edge, pos))
         self._check.forget(vid)
-        o_edge, o_pos = leg.extra["origin_road"]
+        o_edge, o_pos = leg.origin_road
         try:
             edge, pos, metres = self._where(vid, leg)
             self._sumo.vehicle.remove(vid)
@@ -355,6 +404,16 @@ class SumoTravel(TravelModel):
         self._pos[leg.car] = (edge, pos)
         lat, lon = self.roads.latlon_at(edge, pos)
         return LegResult(max(metres, 0.0) / METERS_PER_MILE, now - leg.start_s, lat, lon)
+
+    @classmethod
+    def run_files(cls) -> Mapping[str, str]:
+        return RUN_FILES
+
+    def vehicles_in_sumo(self) -> int:
+        """How many vehicles SUMO simulates now (fleet and background; 0 once closed)."""
+        if self._sumo is None or self._closed:
+            return 0
+        return int(self._sumo.vehicle.getIDCount())
 
     def notes(self, run_dir: Path) -> list[str]:
         warned = self._warnings if self._warnings is not None else self._count_warnings()
@@ -401,32 +460,32 @@ class SumoTravel(TravelModel):
                 best = (r.travelTime, (o_edge, *r.edges))
         return best[1]
 
-    def _fail_now(self, leg: Leg, reason: str) -> Leg:
+    def _fail_now(self, leg: SumoLeg, reason: str) -> SumoLeg:
         self._finish(leg, LegResult(0.0, 0.0, leg.origin[0], leg.origin[1], reason))
         return leg
 
     @staticmethod
-    def _finish(leg: Leg, result: LegResult) -> None:
-        leg.extra["result"] = result
+    def _finish(leg: SumoLeg, result: LegResult) -> None:
+        leg.result = result
         leg.done.succeed(result)
 
-    def _where(self, vid: str, leg: Leg) -> tuple[str, float, float]:
+    def _where(self, vid: str, leg: SumoLeg) -> tuple[str, float, float]:
         """Edge, position and metres driven of a fleet vehicle in SUMO now."""
         v = self._sumo.vehicle
         road = v.getRoadID(vid)
         if road == "":  # added but not inserted yet
-            o_edge, o_pos = leg.extra["origin_road"]
+            o_edge, o_pos = leg.origin_road
             return o_edge, o_pos, 0.0
         micro_m = v.getDistance(vid) if self.mode == "micro" else None
         return self._on_route(leg, road, v.getLanePosition(vid), v.getRouteIndex(vid), micro_m)
 
-    def _on_route(self, leg: Leg, road: str, lane_pos: float, index: int,
+    def _on_route(self, leg: SumoLeg, road: str, lane_pos: float, index: int,
                   micro_m: float | None = None) -> tuple[str, float, float]:
         """Edge, position and metres driven of a leg's vehicle seen at ``road``/``lane_pos``
         with route index ``index``; ``micro_m``: micro's ``getDistance``, else from the route
         (meso's ``getDistance`` counts completed edges twice)."""
-        edges = leg.extra["edges"]
-        o_pos = leg.extra["origin_road"][1]
+        edges = leg.edges
+        o_pos = leg.origin_road[1]
         if road.startswith(":"):  # micro, crossing a junction: stand at the next edge's start
             index = min(index + 1, len(edges) - 1)
             edge, pos = edges[index], 0.0
@@ -489,7 +548,7 @@ class SumoTravel(TravelModel):
             self._counters["sumo_teleports"] += 1
             if vid in self._driving:
                 self._counters["sumo_fleet_teleports"] += 1
-                self._driving[vid].extra["teleports"] += 1
+                self._driving[vid].teleports += 1
                 self._check.teleport(vid, starting=True)
         for vid in sim.getEndingTeleportIDList():
             self._check.teleport(vid, starting=False)
@@ -513,11 +572,11 @@ class SumoTravel(TravelModel):
                 self._gone(vid, self._driving.pop(vid), "vanished", "vanished_vehicles")
         self._check.observe(self._sumo, self._sumo_t)
 
-    def _gone(self, vid: str, leg: Leg, reason: str, counter: str) -> None:
+    def _gone(self, vid: str, leg: SumoLeg, reason: str, counter: str) -> None:
         """Fail a leg whose vehicle left SUMO without arriving; the car stands where it was
         last seen, having driven the route up to there."""
         self._counters[counter] += 1
-        o_edge, o_pos = leg.extra["origin_road"]
+        o_edge, o_pos = leg.origin_road
         seen = self._check.forget(vid) or Seen(o_edge, o_pos, 0, 0.0)
         edge, pos, metres = self._on_route(leg, seen.road, seen.pos, seen.index)
         self._pos[leg.car] = (edge, pos)
@@ -525,10 +584,10 @@ class SumoTravel(TravelModel):
         self._finish(leg, LegResult(max(metres, 0.0) / METERS_PER_MILE,
                                     self.env.now - leg.start_s, lat, lon, reason))
 
-    def _arrived(self, leg: Leg) -> None:
-        edges = leg.extra["edges"]
-        o_pos = leg.extra["origin_road"][1]
-        d_edge, d_pos = leg.extra["dest_road"]
+    def _arrived(self, leg: SumoLeg) -> None:
+        edges = leg.edges
+        o_pos = leg.origin_road[1]
+        d_edge, d_pos = leg.dest_road
         metres = sum(self._length(e) for e in edges) - o_pos - self._length(edges[-1]) + d_pos
         duration = self.env.now - leg.start_s
         self._pos[leg.car] = (d_edge, d_pos)
@@ -575,7 +634,7 @@ class SumoTravel(TravelModel):
                         acc[0] += float(e.get("speed", 0.0)) * sampled
                         acc[1] += sampled
         mps_to_mph = 3600.0 / METERS_PER_MILE
-        with open(run_dir / "sumo_speed_by_hour.csv", "w", newline="") as fh:
+        with open(run_dir / SPEED_FILE, "w", newline="") as fh:
             out = csv.writer(fh)
             out.writerow(["hour", "local_hour", "network_mean_speed_mph", "fleet_legs",
                           "fleet_leg_speed_mph", "trip_legs", "trip_median_mph",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import simpy
@@ -27,6 +28,7 @@ class TeleportTravel(TravelModel):
     def __init__(self, distance: str = "haversine", correction_factor: float = 1.0,
                  speed_mph: float = 11.21, region: Region | None = None):
         self.region = region
+        self.ranking_minkowski_p = 1 if distance == "manhattan" else 2
         self._distance = DISTANCES[distance]
         self._distance_scalar = SCALAR_DISTANCES[distance]
         self.correction_factor = float(correction_factor)
@@ -35,7 +37,7 @@ class TeleportTravel(TravelModel):
         self.env: simpy.Environment | None = None
         self._latest = np.zeros((7, 0))    # per car (column): its latest leg, for where_many
 
-    def start(self, env: simpy.Environment, run_dir=None) -> None:
+    def start(self, env: simpy.Environment, run_dir: Path | None = None) -> None:
         self.env = env
 
     def estimate(self, lat0, lon0, lat1, lon1) -> tuple[np.ndarray, np.ndarray]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from evsumo.errors import EvsumoError
 from evsumo.travel.base import SnapResult
@@ -92,6 +91,8 @@ class RoadIndex:
         self._seg_a, self._seg_b = np.concatenate(seg_a), np.concatenate(seg_b)
         self._scale = np.asarray(scale)
         self._sample_seg = np.concatenate(seg_of_sample)
+        from scipy.spatial import cKDTree  # here: importing the module stays light (CLI help)
+
         self._tree = cKDTree(np.concatenate(samples))
         self._spacing = float(spacing_m)
 

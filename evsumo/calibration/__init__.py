@@ -1,0 +1,1 @@
+"""Calibrations that run the simulator: SUMO's traffic against the TLC trip speeds."""

@@ -16,6 +16,7 @@ import simpy
 
 import evsumo
 from evsumo.errors import EvsumoError
+from evsumo.geo import uniform_on_sphere
 from evsumo.network.build import grid_network
 from evsumo.travel.sumo import SumoTravel
 from evsumo.travel.sumo_background import BackgroundTraffic
@@ -137,6 +138,7 @@ def test_interrupted_leg_reroutes_from_its_actual_edge(grid, harness):
     assert not leg.done.triggered
     r = h.travel.interrupt(leg)
     edge, pos = h.travel.road_position(7)
+    assert not hasattr(leg, "__dict__")  # SUMO's leg state is slotted fields, no free dict
     assert edge in leg.edges and edge != "A0A1"
     assert 0.1 < r.distance_mi * 1609.344 < 60 * 14  # drove, but not faster than the limit
     assert r.duration_s == 60.0
@@ -384,3 +386,18 @@ def test_car_removed_after_a_collision_fails_with_collision(grid, harness):
     assert leg.done.value.failed == "collision"
     stats = h.travel.stats()
     assert stats["removed_vehicles"] == 1 and stats["sumo_fleet_collisions"] == 1
+
+
+def test_random_points_lie_on_the_network_and_keep_the_uniform_draws_that_do(grid):
+    travel = SumoTravel(grid, TeleportTravel(), snap_max_m=30.0)  # needs no running SUMO
+    ends = np.array([travel.roads.latlon_at(e, 0.0) for e in travel.roads.edge_ids])
+    box = (ends[:, 0].min() - 0.005, ends[:, 0].max() + 0.005,
+           ends[:, 1].min() - 0.005, ends[:, 1].max() + 0.005)  # a margin without roads
+    lat, lon = travel.random_points(300, box, np.random.default_rng(1))
+    assert travel.roads.snap(lat, lon, 30.0).result.ok.all()
+    first = uniform_on_sphere(300, box, np.random.default_rng(1))
+    on_road = travel.roads.snap(*first, 30.0).result.ok
+    assert 0 < on_road.sum() < 300   # some of the first draws were off the network
+    assert (lat[on_road] == first[0][on_road]).all() and (lon[on_road] == first[1][on_road]).all()
+    with pytest.raises(EvsumoError, match="snap_max_m"):
+        travel.random_points(5, (41.0, 41.01, -73.5, -73.49), np.random.default_rng(1))

@@ -48,6 +48,7 @@ import simpy
 from evsumo.errors import EvsumoError
 from evsumo.network.build import file_sha256, resolve_net
 from evsumo.network.traffic import profile_path
+from evsumo.travel.base import Leg
 from evsumo.travel.sumo import SumoTravel
 from evsumo.travel.sumo_background import BackgroundTraffic
 from evsumo.travel.sumo_speed import SPEED_FACTOR_RANGE, HourlySpeedFactor
@@ -191,7 +192,7 @@ def probe_speed(net_file: Path, od: pd.DataFrame, *, rate_per_h: float = 0.0,
         rng = np.random.default_rng(seed)
         departs = warmup_s + rng.uniform(0, window_s, ok.size)
         speeds: list[float] = []
-        driving: dict[int, object] = {}  # car -> its leg while it drives
+        driving: dict[int, Leg] = {}  # car -> its leg while it drives
         pending = {"n": int(ok.size)}
         finished = env.event()
 

@@ -81,9 +81,13 @@ class TravelModel(ABC):
     name: str = "abstract"
     #: the area trip ends, stations and cars must lie in (None: anywhere); see evsumo.region
     region: Region | None = None
-    #: the Minkowski p of the local-plane miles that rank stations by closeness
-    #: (:class:`~evsumo.domain.fleet.Chargers`): 1 for Manhattan-like distances, 2 for Euclidean
-    ranking_minkowski_p: int = 2
+
+    @property
+    def ranking_minkowski_p(self) -> int:
+        """The Minkowski p of the local-plane miles that rank stations by closeness
+        (:class:`~evsumo.domain.fleet.Chargers`): 1 for Manhattan-like distances, 2 for
+        Euclidean. Default: 2."""
+        return 2
 
     # ------------------------------------------------------------------ lifecycle
 

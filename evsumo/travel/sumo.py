@@ -123,7 +123,6 @@ class SumoTravel(TravelModel):
         check_extra_args(extra_args)
         self.net_file = Path(net_file)
         self.estimator = estimator
-        self.ranking_minkowski_p = estimator.ranking_minkowski_p
         self.mode, self.step_s, self.routing = mode, float(step_s), routing
         self.snap_max_m, self.gui, self.outputs = float(snap_max_m), gui, tuple(outputs)
         self.background = background or BackgroundTraffic()
@@ -283,6 +282,11 @@ class SumoTravel(TravelModel):
             self._cleanup()
 
     # ------------------------------------------------------------------ interface
+
+    @property
+    def ranking_minkowski_p(self) -> int:
+        """The estimator's (teleport) ranking geometry."""
+        return self.estimator.ranking_minkowski_p
 
     def estimate(self, lat0, lon0, lat1, lon1) -> tuple[np.ndarray, np.ndarray]:
         return self.estimator.estimate(lat0, lon0, lat1, lon1)

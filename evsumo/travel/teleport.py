@@ -28,7 +28,7 @@ class TeleportTravel(TravelModel):
     def __init__(self, distance: str = "haversine", correction_factor: float = 1.0,
                  speed_mph: float = 11.21, region: Region | None = None):
         self.region = region
-        self.ranking_minkowski_p = 1 if distance == "manhattan" else 2
+        self.distance = distance
         self._distance = DISTANCES[distance]
         self._distance_scalar = SCALAR_DISTANCES[distance]
         self.correction_factor = float(correction_factor)
@@ -36,6 +36,11 @@ class TeleportTravel(TravelModel):
         self._seconds_per_mi = 3600.0 / self.speed_mph
         self.env: simpy.Environment | None = None
         self._latest = np.zeros((7, 0))    # per car (column): its latest leg, for where_many
+
+    @property
+    def ranking_minkowski_p(self) -> int:
+        """1 (Manhattan) with Manhattan distances, else 2."""
+        return 1 if self.distance == "manhattan" else 2
 
     def start(self, env: simpy.Environment, run_dir: Path | None = None) -> None:
         self.env = env

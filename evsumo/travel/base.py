@@ -28,6 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 import simpy
+from numpy.typing import ArrayLike
 
 from evsumo.errors import EvsumoError
 from evsumo.geo import uniform_on_sphere
@@ -101,12 +102,13 @@ class TravelModel(ABC):
     # ------------------------------------------------------------------ the space
 
     @abstractmethod
-    def estimate(self, lat0, lon0, lat1, lon1) -> tuple[np.ndarray, np.ndarray]:
+    def estimate(self, lat0: ArrayLike, lon0: ArrayLike, lat1: ArrayLike, lon1: ArrayLike
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """Cheap vectorised ``(distance_mi, time_s)`` estimates from ``(lat0, lon0)`` to
         ``(lat1, lon1)``; arguments broadcast like numpy arrays. Matching, reserves and fleet
         sizing rank with these; a drive may take longer (SUMO)."""
 
-    def snap(self, lat, lon) -> SnapResult:
+    def snap(self, lat: ArrayLike, lon: ArrayLike) -> SnapResult:
         """Move points onto the model's space; ``ok`` is False where a point is too far from
         it. Default: every point as it is (a model that drives anywhere)."""
         lat, lon = np.asarray(lat, float), np.asarray(lon, float)

@@ -78,7 +78,6 @@ class SumoLeg(Leg):
     dest_road: tuple[str, float] = ("", 0.0)    # (edge, pos) of the target
     vid: str | None = None                      # SUMO vehicle id, once it was added
     edges: tuple[str, ...] = ()                 # its route
-    teleports: int = 0                          # SUMO teleports of its vehicle
     result: LegResult | None = None             # how it ended, once it has
 
 
@@ -552,7 +551,6 @@ class SumoTravel(TravelModel):
             self._counters["sumo_teleports"] += 1
             if vid in self._driving:
                 self._counters["sumo_fleet_teleports"] += 1
-                self._driving[vid].teleports += 1
                 self._check.teleport(vid, starting=True)
         for vid in sim.getEndingTeleportIDList():
             self._check.teleport(vid, starting=False)

@@ -24,6 +24,8 @@ def test_factor_of_the_local_hour():
 
 
 def test_speed_factor_follows_the_hour(tmp_path: Path, grid: Path):
+    import libsumo
+
     hourly = [1.0] * 24
     hourly[8] = 0.5
     env = simpy.Environment()
@@ -42,7 +44,7 @@ def test_speed_factor_follows_the_hour(tmp_path: Path, grid: Path):
             travel.place(c, *a)
             leg = travel.drive(c, "trip", a, b)
             yield env.timeout(travel.step_s * 2)
-            factors[c] = travel._sumo.vehicle.getSpeedFactor(leg.extra["vid"])
+            factors[c] = libsumo.vehicle.getSpeedFactor(leg.vid)
             yield leg.done
 
         for c in range(6):

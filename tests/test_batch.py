@@ -283,7 +283,7 @@ def test_run_inputs_follow_the_scenario(tmp_path, monkeypatch, data_dir):
 
 
 @pytest.mark.sumo
-def test_a_sumo_run_is_rerun_when_its_network_or_traffic_profile_changes(tiny, tmp_path,
+def test_a_sumo_run_is_rerun_when_its_network_or_traffic_profile_changes(tiny, grid, tmp_path,
                                                                         monkeypatch, capsys):
     import gzip
 
@@ -291,10 +291,9 @@ def test_a_sumo_run_is_rerun_when_its_network_or_traffic_profile_changes(tiny, t
 
     networks = tmp_path / "networks"
     monkeypatch.setenv("EVSUMO_NETWORKS", str(networks))
-    plain = grid_network(tmp_path / "grid.net.xml", 6, 250.0)
     net = networks / "grid" / "grid.net.xml.gz"
     net.parent.mkdir(parents=True)
-    net.write_bytes(gzip.compress(plain.read_bytes(), mtime=0))
+    net.write_bytes(gzip.compress(grid.read_bytes(), mtime=0))
     tiny.write_text(TINY.replace("rate_per_min = 2.0", "rate_per_min = 2.0\n"
                                  "bounds = [40.751, 40.762, -73.989, -73.975]")
                     + '[travel]\nmodel = "sumo"\n[sumo]\nnet = "grid"\n')
@@ -316,8 +315,8 @@ def test_a_sumo_run_is_rerun_when_its_network_or_traffic_profile_changes(tiny, t
     how, slow_kpi = batch()
     assert how == "ok" and slow_kpi > plain_kpi  # the profile (half speed) is applied
     assert batch()[0] == "done earlier"
-    grid_network(plain, 6, 260.0)  # the network rebuilt differently
-    net.write_bytes(gzip.compress(plain.read_bytes(), mtime=0))
+    rebuilt = grid_network(tmp_path / "rebuilt.net.xml", 6, 260.0)  # the network, other roads
+    net.write_bytes(gzip.compress(rebuilt.read_bytes(), mtime=0))
     assert batch()[0] == "ok"
 
 

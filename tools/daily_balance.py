@@ -92,6 +92,35 @@ def _split_sessions(sessions: pd.DataFrame, days: int) -> np.ndarray:
     return out
 
 
+def _where_the_fleet_stands(car_events: pd.DataFrame, day: int, horizon_s: float,
+                            dense: set[int], station_xy: set) -> list[tuple[str, object]]:
+    """At 06:00: cars in the dense pickup cells, cars idle at a station; at the evening peak:
+    idle cars, those idle for ``PARKED_H`` hours or more and their sites (– past the horizon)."""
+    morning, peak = day * DAY_S + 6 * 3600, day * DAY_S + PEAK_H * 3600
+    rows: list[tuple[str, object]] = []
+    if morning <= horizon_s:
+        pos = positions_at(car_events, morning)
+        cells = _cells(pos.lat.to_numpy(), pos.lon.to_numpy())
+        idle = pos[pos.state.astype(str) == "IDLE"]
+        at_station = sum((round(a, 6), round(b, 6)) in station_xy
+                         for a, b in zip(idle.lat, idle.lon, strict=True))
+        rows += [("06:00 cars in dense pickup cells %",
+                  100.0 * np.isin(cells, list(dense)).mean()),
+                 ("06:00 cars idle at a station %", 100.0 * at_station / len(pos))]
+    else:
+        rows += [("06:00 cars in dense pickup cells %", np.nan),
+                 ("06:00 cars idle at a station %", np.nan)]
+    names = [f"{PEAK_H}:00 cars idle", f"{PEAK_H}:00 cars idle ≥ {PARKED_H} h",
+             f"{PEAK_H}:00 cars idle ≥ {PARKED_H} h, sites"]
+    if peak > horizon_s:
+        return rows + [(n, np.nan) for n in names]
+    pos = positions_at(car_events, peak)
+    idle = pos[pos.state.astype(str) == "IDLE"]
+    parked = idle[peak - idle.time_s >= PARKED_H * 3600]
+    sites = parked.groupby([parked.lat.round(5), parked.lon.round(5)]).ngroups
+    return rows + list(zip(names, [len(idle), len(parked), int(sites)], strict=True))
+
+
 def daily_table(run: Path) -> tuple[pd.DataFrame, dict]:
     """Rows: figures; columns: day 1, day 2, ... of one run folder."""
     scen = tomllib.loads((run / "scenario.toml").read_text())
@@ -108,7 +137,8 @@ def daily_table(run: Path) -> tuple[pd.DataFrame, dict]:
     interrupts = events[events.kind == "interrupt"]
     car_events = events[(events.kind == "car") & (events.car >= 0)]
     fleet = int(ts[STATES].iloc[0].sum())
-    days = int(np.ceil(scen["duration_h"] * 3600 / DAY_S))
+    horizon_s = scen["duration_h"] * 3600.0
+    days = int(np.ceil(horizon_s / DAY_S))
     capacity = float(stations.posts.sum()) * rate * 24.0
     dense = dense_pickup_cells(trips)
     station_xy = {(round(a, 6), round(b, 6)) for a, b in zip(stations.lat, stations.lon,
@@ -147,7 +177,8 @@ def daily_table(run: Path) -> tuple[pd.DataFrame, dict]:
         put("kWh driven: total", sum(driven.values()))
         put("kWh charged", charged[d])
         put("kWh charged − driven", charged[d] - sum(driven.values()))
-        put("charged / charger capacity %", 100.0 * charged[d] / capacity)
+        day_share = min(DAY_S, horizon_s - d * DAY_S) / DAY_S     # the last day may be short
+        put("charged / charger capacity %", 100.0 * charged[d] / (capacity * day_share))
         at = ts[ts_day == d]
         put("fleet kWh at 00:00", float(at.avg_soc.iloc[0]) * battery * fleet)
         put("mean SoC at 00:00", float(at.avg_soc.iloc[0]))
@@ -173,21 +204,8 @@ def daily_table(run: Path) -> tuple[pd.DataFrame, dict]:
         put("  mean mi", float(night.distance_mi.mean()) if len(night) else np.nan)
         put("  to a remote station %", 100.0 * float(night.remote.mean()) if len(night)
             else np.nan)
-        pos = positions_at(car_events, d * DAY_S + 6 * 3600)
-        cells = _cells(pos.lat.to_numpy(), pos.lon.to_numpy())
-        put("06:00 cars in dense pickup cells %", 100.0 * np.isin(cells, list(dense)).mean())
-        idle = pos[pos.state.astype(str) == "IDLE"]
-        at_station = [(round(a, 6), round(b, 6)) in station_xy
-                      for a, b in zip(idle.lat, idle.lon, strict=True)]
-        put("06:00 cars idle at a station %", 100.0 * sum(at_station) / len(pos))
-        peak = d * DAY_S + PEAK_H * 3600
-        pos = positions_at(car_events, peak)
-        idle = pos[pos.state.astype(str) == "IDLE"]
-        parked = idle[peak - idle.time_s >= PARKED_H * 3600]
-        put(f"{PEAK_H}:00 cars idle", len(idle))
-        put(f"{PEAK_H}:00 cars idle ≥ {PARKED_H} h", len(parked))
-        put(f"{PEAK_H}:00 cars idle ≥ {PARKED_H} h, sites", int(
-            parked.groupby([parked.lat.round(5), parked.lon.round(5)]).ngroups))
+        for name, value in _where_the_fleet_stands(car_events, d, horizon_s, dense, station_xy):
+            put(name, value)
     info = {"fleet": fleet, "stations": len(stations), "posts": int(stations.posts.sum()),
             "charger capacity kWh/day": capacity,
             "stations in dense pickup cells": int(np.isin(
@@ -219,10 +237,10 @@ def _fmt(value, percent: bool = False) -> str:
         return value
     if percent and np.isfinite(value):
         return f"{value:.1f}"
-    if isinstance(value, (int, np.integer)):
-        return f"{value:,}"
     if not np.isfinite(value):
         return "–"
+    if isinstance(value, (int, np.integer)) or float(value).is_integer():
+        return f"{int(value):,}"
     if abs(value) >= 100:
         return f"{value:,.0f}"
     return f"{value:.3f}" if abs(value) < 1 else f"{value:.1f}"

@@ -13,6 +13,7 @@ from evsumo.output import plots
 from evsumo.output.atomic import atomic_path
 from evsumo.output.kpis import compute_kpis
 from evsumo.output.manifest import RUN_FILES
+from evsumo.view.backdrop import backdrop_for, bounds_of
 
 
 def trip_table(sim, trips: pd.DataFrame) -> pd.DataFrame:
@@ -91,12 +92,16 @@ def write_results(run_dir: Path, sim, scenario, trips: pd.DataFrame, wall_s: flo
         kpis["adaptive_d_max"] = int(max(d for _, d in trajectory))
     if scenario.output.plots and len(samples) > 1:
         with target("fleet_states.png") as part:
-            plots.stack_plot(samples, table, part, scenario.name)
+            plots.stack_plot(samples, table, part, scenario)
         done = table["state"].to_numpy() == TripState.COMPLETED
         with target("pickup_times.png") as part:
-            plots.pickup_histogram(table["pickup_s"].to_numpy()[done] / 60.0, part)
+            plots.pickup_histogram(table["pickup_s"].to_numpy()[done] / 60.0, part, scenario)
+        lat = np.concatenate([table["pickup_lat"].to_numpy(float), sim.chargers.lat])
+        lon = np.concatenate([table["pickup_lon"].to_numpy(float), sim.chargers.lon])
+        backdrop = backdrop_for(scenario, bounds_of(lat, lon))
         with target("chargers.png") as part:
-            plots.charger_scatter(table, sim.chargers.lat, sim.chargers.lon, part)
+            plots.charger_scatter(table, sim.chargers.lat, sim.chargers.lon, part, scenario,
+                                  backdrop)
     with target("kpis.json") as part:
         part.write_text(json.dumps(_plain(kpis), indent=2) + "\n")
     return kpis

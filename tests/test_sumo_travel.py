@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import os
 import signal
 import subprocess
@@ -218,7 +219,8 @@ def test_outputs_pass_through(grid, harness, tmp_path):
     h = harness(grid, seed=1, outputs=("tripinfo",))
     _fleet_run(h, cars=3, legs=1)
     h.travel.close()
-    assert "<tripinfo " in (tmp_path / "run0" / "sumo_tripinfo.xml").read_text()
+    written = tmp_path / "run0" / "sumo_tripinfo.xml.gz"
+    assert "<tripinfo " in gzip.decompress(written.read_bytes()).decode()  # SUMO gzips .gz
 
 
 def _block(edge: str, pos: float) -> None:

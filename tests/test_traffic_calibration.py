@@ -135,10 +135,13 @@ def test_profile_file_format(tmp_path):
 
 def _tripinfo_factors(run_dir: Path) -> dict[str, list[float]]:
     """Speed factors SUMO's tripinfo records, of fleet (``f...``) and background (``bg...``)."""
+    import gzip
     import xml.etree.ElementTree as ET
 
     out: dict[str, list[float]] = {"fleet": [], "background": []}
-    for t in ET.parse(run_dir / "sumo_tripinfo.xml").getroot().iter("tripinfo"):
+    with gzip.open(run_dir / "sumo_tripinfo.xml.gz") as fh:
+        root = ET.parse(fh).getroot()
+    for t in root.iter("tripinfo"):
         kind = "background" if t.get("id").startswith("bg") else "fleet"
         out[kind].append(float(t.get("speedFactor")))
     return out

@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     net.register(sub)
     batch.register(sub)
     compare.register(sub)
+    __import__("evsumo.cli.view", fromlist=["register"]).register(sub)
     return parser
 
 

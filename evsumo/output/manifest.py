@@ -35,11 +35,11 @@ RUN_FILES: dict[str, str] = {
     "sumo_log.txt": "SUMO's log (SUMO mode)",
     "sumo_edgedata.xml": "SUMO's hourly edge data (SUMO mode)",
     "sumo_speed_by_hour.csv": "fleet speeds by hour (SUMO mode)",
-    "sumo_tripinfo.xml": "sumo.outputs",
-    "sumo_fcd.xml": "sumo.outputs",
-    "sumo_summary.xml": "sumo.outputs",
-    "sumo_vehroutes.xml": "sumo.outputs",
-    "sumo_statistics.xml": "sumo.outputs",
+    "sumo_tripinfo.xml.gz": "sumo.outputs",
+    "sumo_fcd.xml.gz": "sumo.outputs",
+    "sumo_summary.xml.gz": "sumo.outputs",
+    "sumo_vehroutes.xml.gz": "sumo.outputs",
+    "sumo_statistics.xml.gz": "sumo.outputs",
     "kpis.json": "the KPIs; written last, with \"partial\" and \"sim_time_s\"",
 }
 

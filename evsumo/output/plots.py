@@ -79,6 +79,11 @@ def _save(fig, path: Path) -> None:
 
 
 def stack_plot(samples: pd.DataFrame, trips: pd.DataFrame, path: Path, scenario) -> None:
+    """Write :func:`stack_figure` to ``path`` (PNG)."""
+    _save(stack_figure(samples, trips, scenario), path)
+
+
+def stack_figure(samples: pd.DataFrame, trips: pd.DataFrame, scenario) -> plt.Figure:
     """Cars by state (stacked), average SoC (right axis) and potential trips in progress."""
     seconds = samples["time_s"].to_numpy()
     clock = clock_times(scenario.start, seconds)
@@ -99,7 +104,7 @@ def stack_plot(samples: pd.DataFrame, trips: pd.DataFrame, path: Path, scenario)
     ax.legend(handles + h2, labels + l2, loc="upper center", bbox_to_anchor=(0.5, -0.13),
               fontsize=8, ncol=4, frameon=False)
     ax.set_title(f"Fleet states — {run_title(scenario)}", fontsize=10)
-    _save(fig, path)
+    return fig
 
 
 def pickup_histogram(pickup_min: np.ndarray, path: Path, scenario) -> None:
@@ -117,6 +122,12 @@ def pickup_histogram(pickup_min: np.ndarray, path: Path, scenario) -> None:
 
 def charger_scatter(trips: pd.DataFrame, lat: np.ndarray, lon: np.ndarray, path: Path,
                     scenario, backdrop: Backdrop | None = None) -> None:
+    """Write :func:`charger_figure` to ``path`` (PNG)."""
+    _save(charger_figure(trips, lat, lon, scenario, backdrop), path)
+
+
+def charger_figure(trips: pd.DataFrame, lat: np.ndarray, lon: np.ndarray, scenario,
+                   backdrop: Backdrop | None = None) -> plt.Figure:
     """Charger sites (red) over a sample of pickup points (blue), on the backdrop."""
     fig, ax = plt.subplots(figsize=(7, 7))
     draw_backdrop(ax, backdrop)
@@ -136,4 +147,4 @@ def charger_scatter(trips: pd.DataFrame, lat: np.ndarray, lon: np.ndarray, path:
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8, frameon=False,
               markerscale=2)
     ax.set_title(f"Charger locations\n{run_title(scenario)}", fontsize=9)
-    _save(fig, path)
+    return fig

@@ -46,11 +46,11 @@ FLEET_TYPE = "evsumo_fleet"
 METERS_PER_MILE = 1609.344
 #: SUMO outputs a scenario may pass through: name -> (option, file in the run folder).
 OUTPUTS = {
-    "tripinfo": ("--tripinfo-output", "sumo_tripinfo.xml"),
-    "fcd": ("--fcd-output", "sumo_fcd.xml"),
-    "summary": ("--summary-output", "sumo_summary.xml"),
-    "vehroute": ("--vehroute-output", "sumo_vehroutes.xml"),
-    "statistics": ("--statistic-output", "sumo_statistics.xml"),
+    "tripinfo": ("--tripinfo-output", "sumo_tripinfo.xml.gz"),
+    "fcd": ("--fcd-output", "sumo_fcd.xml.gz"),
+    "summary": ("--summary-output", "sumo_summary.xml.gz"),
+    "vehroute": ("--vehroute-output", "sumo_vehroutes.xml.gz"),
+    "statistics": ("--statistic-output", "sumo_statistics.xml.gz"),
 }
 _EDGEDATA_FILE = "sumo_edgedata.xml"
 LOG_FILE = "sumo_log.txt"

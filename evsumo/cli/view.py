@@ -1,0 +1,62 @@
+"""``evsumo view``: a run's fleet as an animated offline HTML map; trajectories as GeoJSON."""
+
+from __future__ import annotations
+
+import html
+import sys
+from pathlib import Path
+
+from evsumo.view.backdrop import KINDS
+
+DEFAULT_HTML = "view.html"
+
+
+def register(sub) -> None:
+    """Add ``view`` to the evsumo command line."""
+    p = sub.add_parser(
+        "view", help="animated map of a run's fleet (one offline HTML file); GeoJSON export",
+        description="Write one self-contained HTML file (plotly.js embedded: opens without "
+        "internet) that animates the cars of a run, coloured by state, over the taxi-zone or "
+        "SUMO-network backdrop, with a time slider. Positions come from the run's event log "
+        "(straight lines between recorded positions, in both travel models).")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (evsumo run --out ...)")
+    p.add_argument("--out", help=f"HTML file to write (default RUN_DIR/{DEFAULT_HTML})")
+    p.add_argument("--geojson", metavar="FILE",
+                   help="also write the cars' driven spans as kepler.gl-ready GeoJSON "
+                   "(LineStrings, [lon, lat, 0, unix time] coordinates)")
+    p.add_argument("--step-min", type=float, default=5.0,
+                   help="minutes between animation frames (default 5)")
+    p.add_argument("--max-cars", type=int, default=500,
+                   help="cars shown at most, evenly chosen over the ids (default 500; the "
+                   "GeoJSON takes the same cars)")
+    p.add_argument("--backdrop", choices=KINDS, default="auto",
+                   help="auto (taxi zones if EVSUMO_DATA has them, else the SUMO network), "
+                   "zones, network or none")
+    p.set_defaults(func=_cmd_view)
+
+
+def _cmd_view(args) -> int:
+    from evsumo.errors import EvsumoError
+    from evsumo.view import geojson
+    from evsumo.view import html as view_html
+    from evsumo.view.backdrop import backdrop_for, bounds_of
+    from evsumo.view.positions import frame_times, frames
+    from evsumo.view.run import open_run
+
+    if args.max_cars < 1:
+        raise EvsumoError(f"--max-cars must be at least 1 (got {args.max_cars})")
+    run = open_run(args.run_dir)
+    shown = frames(run.tracks, frame_times(run.end_s, args.step_min * 60.0), args.max_cars)
+    print(f"{len(shown.cars):,} of {len(run.tracks.cars):,} cars, {len(shown.times_s):,} frames "
+          f"every {args.step_min:g} min", file=sys.stderr)
+    backdrop = backdrop_for(run.scenario, bounds_of(run.tracks.lat, run.tracks.lon),
+                            args.backdrop)
+    out = Path(args.out) if args.out else run.run_dir / DEFAULT_HTML
+    fig = view_html.figure(shown, run.scenario, run.chargers, backdrop)
+    view_html.write_html(fig, out, html.escape(f"evsumo view: {run.scenario.name}"))
+    print(f"map: {out}" + (f" (backdrop: {backdrop.source})" if backdrop else " (no backdrop)"))
+    if args.geojson:
+        collection = geojson.trajectories(run.tracks, run.scenario.start, args.max_cars)
+        geojson.write_geojson(collection, Path(args.geojson))
+        print(f"trajectories: {args.geojson} ({len(collection['features']):,} driven spans)")
+    return 0

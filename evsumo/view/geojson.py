@@ -1,0 +1,51 @@
+"""Car trajectories as GeoJSON for kepler.gl: one LineString per driven span of a car.
+
+Each coordinate is ``[lon, lat, 0, unix_time]`` (kepler.gl's Trip layer reads the 4th value as
+the time stamp); the scenario's clock is New York local time. Properties: ``car``, ``state``
+(the driving state), ``start``/``end`` (local ISO time) and ``start_s``/``end_s`` (seconds from
+the scenario start). The spans come from the event log (:mod:`evsumo.view.positions`), so the
+export is the same for teleport and SUMO runs: straight lines between the recorded positions.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from zoneinfo import ZoneInfo
+
+import numpy as np
+import pandas as pd
+
+from evsumo.output.atomic import write_text
+from evsumo.view.positions import CarTracks, chosen_cars
+
+LOCAL_TIME = ZoneInfo("America/New_York")
+
+
+def trajectories(tracks: CarTracks, start, max_cars: int | None = None) -> dict:
+    """The FeatureCollection of the driven spans of (at most ``max_cars``) cars."""
+    legs = tracks.driving_legs()
+    legs = legs[legs["car"].isin(chosen_cars(tracks.cars, max_cars))
+                & np.isfinite(legs[["lat0", "lon0", "lat1", "lon1"]].to_numpy()).all(axis=1)]
+    t0 = pd.Timestamp(start)
+    epoch = t0.tz_localize(LOCAL_TIME).timestamp()
+    features = []
+    for row in legs.itertuples(index=False):
+        coords = [[round(row.lon0, 6), round(row.lat0, 6), 0, round(epoch + row.start_s, 1)],
+                  [round(row.lon1, 6), round(row.lat1, 6), 0, round(epoch + row.end_s, 1)]]
+        features.append({
+            "type": "Feature",
+            "geometry": {"type": "LineString", "coordinates": coords},
+            "properties": {
+                "car": int(row.car), "state": row.state,
+                "start": (t0 + pd.Timedelta(seconds=row.start_s)).isoformat(),
+                "end": (t0 + pd.Timedelta(seconds=row.end_s)).isoformat(),
+                "start_s": round(float(row.start_s), 1), "end_s": round(float(row.end_s), 1)},
+        })
+    return {"type": "FeatureCollection", "features": features}
+
+
+def write_geojson(collection: dict, path: Path) -> Path:
+    """Write a FeatureCollection as compact JSON."""
+    write_text(Path(path), json.dumps(collection, separators=(",", ":")) + "\n")
+    return Path(path)

@@ -3,8 +3,10 @@ Chromium and checked on a screenshot) and the GeoJSON trajectories, for teleport
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -18,7 +20,8 @@ from evsumo.cli.main import main
 from evsumo.domain.states import CarState
 from evsumo.engine.run import run_scenario
 from evsumo.network.build import grid_network
-from evsumo.scenario import scenario_from_dict
+from evsumo.network.load import read_net
+from evsumo.scenario import load_scenario, scenario_from_dict
 from evsumo.view.positions import CarTracks, frames, read_tracks
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
@@ -41,7 +44,8 @@ def sumo_run(tmp_path_factory) -> Path:
     scenario = scenario_from_dict({
         "name": "grid_view", "start": "2024-05-01T08:00:00", "duration_h": 0.5, "seed": 3,
         "fleet": {"size": 12}, "chargers": {"count": 3, "posts": 2},
-        "travel": {"model": "sumo"}, "sumo": {"net": str(grid), "snap_max_m": 100.0},
+        "travel": {"model": "sumo"},
+        "sumo": {"net": str(grid), "snap_max_m": 100.0, "outputs": ["fcd"]},
         "demand": {"source": "synthetic", "rate_per_min": 1.5, "bounds": GRID_BOUNDS},
         "output": {"plots": False, "progress": False}})
     return run_scenario(scenario, out=tmp / "run").run_dir
@@ -143,12 +147,24 @@ def test_view_of_a_sumo_run_draws_its_network_without_data(sumo_run, tmp_path, m
     assert main(["view", str(sumo_run), "--out", str(out), "--geojson", str(geo),
                  "--step-min", "2"]) == 0
     assert "SUMO network grid.net.xml" in out.read_text()
-    collection = json.loads(geo.read_text())
-    _check_trajectories(collection, read_tracks(sumo_run), 500)
-    lon, lat = np.array([c[:2] for f in collection["features"]
-                         for c in f["geometry"]["coordinates"]]).T
-    assert 40.745 < lat.min() and lat.max() < 40.766  # on the grid's roads
-    assert -73.995 < lon.min() and lon.max() < -73.970
+    # the run kept SUMO's fcd: one feature per SUMO vehicle (leg), every SUMO step along the roads
+    features = json.loads(geo.read_text())["features"]
+    fcd = gzip.decompress((sumo_run / "sumo_fcd.xml.gz").read_bytes()).decode()
+    vehicles = set(re.findall(r'<vehicle id="(f\d+\.\d+)"[^>]*type="evsumo_fleet"', fcd))
+    assert {f["properties"]["vehicle"] for f in features} == vehicles and vehicles
+    for f in features:
+        times = np.array(f["geometry"]["coordinates"])[:, 3]
+        assert (np.diff(times) == 5.0).all()  # one point per SUMO step (sumo.step_s), in order
+    lon, lat = np.array([c[:2] for f in features for c in f["geometry"]["coordinates"]]).T
+    net = read_net(Path(load_scenario(sumo_run / "scenario.toml").sumo.net))
+    x, y = np.array([net.convertLonLat2XY(lo, la) for lo, la in zip(lon, lat, strict=True)]).T
+    off_street = np.minimum(np.abs((x + 100) % 200 - 100), np.abs((y + 100) % 200 - 100))
+    assert off_street.max() < 12.0  # on a street of the 200 m grid (lane offset, junctions)
+    # the event-log export works for a SUMO run too
+    from evsumo.view.geojson import trajectories
+
+    _check_trajectories(trajectories(read_tracks(sumo_run), "2024-05-01T08:00:00"),
+                        read_tracks(sumo_run), 500)
     image = screenshot(out, tmp_path)
     assert pixels(image, GREY) > 2000  # the grid's streets
     assert pixels(image, RED) > 50

@@ -23,7 +23,8 @@ def register(sub) -> None:
     p.add_argument("--out", help=f"HTML file to write (default RUN_DIR/{DEFAULT_HTML})")
     p.add_argument("--geojson", metavar="FILE",
                    help="also write the cars' driven spans as kepler.gl-ready GeoJSON "
-                   "(LineStrings, [lon, lat, 0, unix time] coordinates)")
+                   "(LineStrings, [lon, lat, 0, unix time] coordinates); a SUMO run with "
+                   "sumo_fcd.xml.gz gives each leg along the roads")
     p.add_argument("--step-min", type=float, default=5.0,
                    help="minutes between animation frames (default 5)")
     p.add_argument("--max-cars", type=int, default=500,
@@ -39,7 +40,8 @@ def _cmd_view(args) -> int:
     from evsumo.errors import EvsumoError
     from evsumo.view import geojson
     from evsumo.view import html as view_html
-    from evsumo.view.backdrop import backdrop_for, bounds_of
+    from evsumo.view.backdrop import backdrop_for, bounds_of, scenario_net_file
+    from evsumo.view.fcd import FCD_FILE, fleet_fcd_lonlat
     from evsumo.view.positions import frame_times, frames
     from evsumo.view.run import open_run
 
@@ -56,7 +58,16 @@ def _cmd_view(args) -> int:
     view_html.write_html(fig, out, html.escape(f"evsumo view: {run.scenario.name}"))
     print(f"map: {out}" + (f" (backdrop: {backdrop.source})" if backdrop else " (no backdrop)"))
     if args.geojson:
-        collection = geojson.trajectories(run.tracks, run.scenario.start, args.max_cars)
+        fcd_file = run.run_dir / FCD_FILE
+        if fcd_file.is_file():  # SUMO's own positions: the legs along the roads
+            print(f"reading {fcd_file}", file=sys.stderr)
+            points = fleet_fcd_lonlat(fcd_file, scenario_net_file(run.scenario),
+                                      set(shown.cars.tolist()))
+            collection = geojson.fcd_trajectories(points, run.tracks, run.scenario.start)
+            what = "SUMO legs along the roads (fcd)"
+        else:
+            collection = geojson.trajectories(run.tracks, run.scenario.start, args.max_cars)
+            what = "driven spans"
         geojson.write_geojson(collection, Path(args.geojson))
-        print(f"trajectories: {args.geojson} ({len(collection['features']):,} driven spans)")
+        print(f"trajectories: {args.geojson} ({len(collection['features']):,} {what})")
     return 0

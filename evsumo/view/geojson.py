@@ -1,10 +1,12 @@
-"""Car trajectories as GeoJSON for kepler.gl: one LineString per driven span of a car.
+"""Car trajectories as GeoJSON for kepler.gl: one LineString per driven span (or SUMO leg).
 
 Each coordinate is ``[lon, lat, 0, unix_time]`` (kepler.gl's Trip layer reads the 4th value as
 the time stamp); the scenario's clock is New York local time. Properties: ``car``, ``state``
 (the driving state), ``start``/``end`` (local ISO time) and ``start_s``/``end_s`` (seconds from
-the scenario start). The spans come from the event log (:mod:`evsumo.view.positions`), so the
-export is the same for teleport and SUMO runs: straight lines between the recorded positions.
+the scenario start). The spans come from the event log (:mod:`evsumo.view.positions`), the
+same for teleport and SUMO runs: straight lines between the recorded positions. A SUMO run that
+kept SUMO's fcd output has its legs exported along the roads instead, one point per SUMO step
+(:func:`fcd_trajectories`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from evsumo.output.atomic import write_text
-from evsumo.view.positions import CarTracks, chosen_cars
+from evsumo.view.positions import STATE_NAMES, CarTracks, chosen_cars
 
 LOCAL_TIME = ZoneInfo("America/New_York")
 
@@ -41,6 +43,35 @@ def trajectories(tracks: CarTracks, start, max_cars: int | None = None) -> dict:
                 "start": (t0 + pd.Timedelta(seconds=row.start_s)).isoformat(),
                 "end": (t0 + pd.Timedelta(seconds=row.end_s)).isoformat(),
                 "start_s": round(float(row.start_s), 1), "end_s": round(float(row.end_s), 1)},
+        })
+    return {"type": "FeatureCollection", "features": features}
+
+
+def fcd_trajectories(points: pd.DataFrame, tracks: CarTracks, start) -> dict:
+    """The FeatureCollection of SUMO's fleet legs (:func:`evsumo.view.fcd.fleet_fcd_lonlat`):
+    one LineString per SUMO vehicle (a leg) through every recorded step, along the roads."""
+    t0 = pd.Timestamp(start)
+    epoch = t0.tz_localize(LOCAL_TIME).timestamp()
+    spans = tracks.spans()
+    features = []
+    for vehicle, leg in points.sort_values(["vehicle", "time_s"], kind="stable").groupby(
+            "vehicle", sort=False):
+        car = int(leg["car"].iloc[0])
+        first, last = float(leg["time_s"].iloc[0]), float(leg["time_s"].iloc[-1])
+        c = int(np.searchsorted(tracks.cars, car))
+        a, b = spans[c], spans[c + 1]
+        at = max(a, a + int(np.searchsorted(tracks.time_s[a:b], first, "right")) - 1)
+        coords = [[round(lo, 6), round(la, 6), 0, round(epoch + t, 1)] for lo, la, t in
+                  zip(leg["lon"].tolist(), leg["lat"].tolist(), leg["time_s"].tolist(),
+                      strict=True)]
+        features.append({
+            "type": "Feature",
+            "geometry": {"type": "LineString", "coordinates": coords},
+            "properties": {
+                "car": car, "vehicle": vehicle, "state": STATE_NAMES[tracks.state[at]],
+                "start": (t0 + pd.Timedelta(seconds=first)).isoformat(),
+                "end": (t0 + pd.Timedelta(seconds=last)).isoformat(),
+                "start_s": round(first, 1), "end_s": round(last, 1)},
         })
     return {"type": "FeatureCollection", "features": features}
 

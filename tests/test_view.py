@@ -175,6 +175,8 @@ def test_view_bad_input_is_one_line(tmp_path, teleport_run, capsys, monkeypatch)
     assert "run folder" in capsys.readouterr().err
     assert main(["view", str(teleport_run), "--max-cars", "0"]) == 2
     assert "--max-cars" in capsys.readouterr().err
+    assert main(["view", str(teleport_run), "--out", str(tmp_path / "no" / "x.html")]) == 2
+    assert "cannot write" in capsys.readouterr().err
     monkeypatch.delenv("EVSUMO_DATA", raising=False)
     assert main(["view", str(teleport_run), "--backdrop", "zones", "--out",
                  str(tmp_path / "x.html")]) == 2

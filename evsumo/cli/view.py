@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import html
 import sys
 from pathlib import Path
 
@@ -37,37 +36,15 @@ def register(sub) -> None:
 
 
 def _cmd_view(args) -> int:
-    from evsumo.errors import EvsumoError
-    from evsumo.view import geojson
-    from evsumo.view import html as view_html
-    from evsumo.view.backdrop import backdrop_for, bounds_of, scenario_net_file
-    from evsumo.view.fcd import FCD_FILE, fleet_fcd_lonlat
-    from evsumo.view.positions import frame_times, frames
-    from evsumo.view.run import open_run
+    from evsumo.view.run import open_run, write_map, write_trajectories
 
-    if args.max_cars < 1:
-        raise EvsumoError(f"--max-cars must be at least 1 (got {args.max_cars})")
     run = open_run(args.run_dir)
-    shown = frames(run.tracks, frame_times(run.end_s, args.step_min * 60.0), args.max_cars)
+    out = Path(args.out) if args.out else run.run_dir / DEFAULT_HTML
+    shown, backdrop = write_map(run, out, args.step_min * 60.0, args.max_cars, args.backdrop)
     print(f"{len(shown.cars):,} of {len(run.tracks.cars):,} cars, {len(shown.times_s):,} frames "
           f"every {args.step_min:g} min", file=sys.stderr)
-    backdrop = backdrop_for(run.scenario, bounds_of(run.tracks.lat, run.tracks.lon),
-                            args.backdrop)
-    out = Path(args.out) if args.out else run.run_dir / DEFAULT_HTML
-    fig = view_html.figure(shown, run.scenario, run.chargers, backdrop)
-    view_html.write_html(fig, out, html.escape(f"evsumo view: {run.scenario.name}"))
     print(f"map: {out}" + (f" (backdrop: {backdrop.source})" if backdrop else " (no backdrop)"))
     if args.geojson:
-        fcd_file = run.run_dir / FCD_FILE
-        if fcd_file.is_file():  # SUMO's own positions: the legs along the roads
-            print(f"reading {fcd_file}", file=sys.stderr)
-            points = fleet_fcd_lonlat(fcd_file, scenario_net_file(run.scenario),
-                                      set(shown.cars.tolist()))
-            collection = geojson.fcd_trajectories(points, run.tracks, run.scenario.start)
-            what = "SUMO legs along the roads (fcd)"
-        else:
-            collection = geojson.trajectories(run.tracks, run.scenario.start, args.max_cars)
-            what = "driven spans"
-        geojson.write_geojson(collection, Path(args.geojson))
-        print(f"trajectories: {args.geojson} ({len(collection['features']):,} {what})")
+        count, what = write_trajectories(run, Path(args.geojson), shown.cars)
+        print(f"trajectories: {args.geojson} ({count:,} {what})")
     return 0

@@ -19,15 +19,15 @@ import numpy as np
 import pandas as pd
 
 from evsumo.output.atomic import write_text
-from evsumo.view.positions import STATE_NAMES, CarTracks, chosen_cars
+from evsumo.view.positions import STATE_NAMES, CarTracks
 
 LOCAL_TIME = ZoneInfo("America/New_York")
 
 
-def trajectories(tracks: CarTracks, start, max_cars: int | None = None) -> dict:
-    """The FeatureCollection of the driven spans of (at most ``max_cars``) cars."""
+def trajectories(tracks: CarTracks, start, cars: np.ndarray | None = None) -> dict:
+    """The FeatureCollection of the driven spans of ``cars`` (default: every car)."""
     legs = tracks.driving_legs()
-    legs = legs[legs["car"].isin(chosen_cars(tracks.cars, max_cars))
+    legs = legs[legs["car"].isin(tracks.cars if cars is None else cars)
                 & np.isfinite(legs[["lat0", "lon0", "lat1", "lon1"]].to_numpy()).all(axis=1)]
     t0 = pd.Timestamp(start)
     epoch = t0.tz_localize(LOCAL_TIME).timestamp()

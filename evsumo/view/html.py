@@ -9,6 +9,7 @@ frames costs far more than drawing them.
 
 from __future__ import annotations
 
+from html import escape
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +112,6 @@ def write_html(fig: dict, path: Path, title: str) -> Path:
 
     text = pio.to_html(fig, include_plotlyjs=True, full_html=True, validate=False,
                        auto_play=False, config={"responsive": True})
-    text = text.replace("<head>", f"<head><title>{title}</title>", 1)
+    text = text.replace("<head>", f"<head><title>{escape(title)}</title>", 1)
     write_text(Path(path), text)
     return Path(path)

@@ -42,3 +42,49 @@ def open_run(run_dir: str | Path) -> ViewedRun:
     if not math.isfinite(end_s):
         raise EvsumoError(f"{run_dir}/events.parquet: no finite event time")
     return ViewedRun(run_dir, scenario, tracks, chargers, end_s)
+
+
+def _written(path: Path, write) -> Path:
+    """``write(path)``, with an OS error (a folder that is not there, no permission) readable."""
+    try:
+        return write(path)
+    except OSError as exc:
+        raise EvsumoError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def write_map(run: ViewedRun, out: Path, step_s: float = 300.0, max_cars: int | None = 500,
+              backdrop: str = "auto"):
+    """Write the animated HTML map of ``run`` to ``out``; the frames and backdrop drawn."""
+    from evsumo.view import html
+    from evsumo.view.backdrop import backdrop_for, bounds_of
+    from evsumo.view.positions import frame_times, frames
+
+    if max_cars is not None and max_cars < 1:
+        raise EvsumoError(f"--max-cars must be at least 1 (got {max_cars})")
+    shown = frames(run.tracks, frame_times(run.end_s, step_s), max_cars)
+    drawn = backdrop_for(run.scenario, bounds_of(run.tracks.lat, run.tracks.lon), backdrop)
+    fig = html.figure(shown, run.scenario, run.chargers, drawn)
+    _written(Path(out), lambda p: html.write_html(fig, p, f"evsumo view: {run.scenario.name}"))
+    return shown, drawn
+
+
+def write_trajectories(run: ViewedRun, out: Path, cars: np.ndarray) -> tuple[int, str]:
+    """Write the GeoJSON trajectories of ``cars``; (features, what they are).
+
+    A SUMO run that kept SUMO's fcd output gives each leg along the roads; any other run the
+    driven spans of its event log.
+    """
+    from evsumo.view import geojson
+    from evsumo.view.backdrop import scenario_net_file
+    from evsumo.view.fcd import FCD_FILE, fleet_fcd_lonlat
+
+    fcd_file = run.run_dir / FCD_FILE
+    if fcd_file.is_file():
+        points = fleet_fcd_lonlat(fcd_file, scenario_net_file(run.scenario), set(cars.tolist()))
+        collection = geojson.fcd_trajectories(points, run.tracks, run.scenario.start)
+        what = f"SUMO legs along the roads, from {FCD_FILE}"
+    else:
+        collection = geojson.trajectories(run.tracks, run.scenario.start, cars)
+        what = "driven spans"
+    _written(Path(out), lambda p: geojson.write_geojson(collection, p))
+    return len(collection["features"]), what

@@ -83,6 +83,10 @@ def test_folder_and_report(compared):
         assert (out / f"{name}.csv").is_file()
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 4 and "src=\"http" not in html
+    assert "© OpenStreetMap contributors" in html
+    requests = compared.sumo.kpis["requests"]  # a count: shown as an integer, not 45.000
+    assert "<td>Requests simulated</td>" in html and f"<td>{requests:,}</td>" in html
+    assert "sumo_minus_teleport" not in html and "SUMO − teleport" in html
     notes = json.loads((out / "compare.json").read_text())["notes"]
     assert notes["fleet_size"] == 10
     assert (out / "inputs" / "trips.parquet").is_file()

@@ -44,8 +44,11 @@ COUNT_COLUMNS = {"legs", "served", "n", "teleport_requests", "sumo_requests"}
 #: KPIs that are counts (in the KPI table's rows)
 COUNT_KPIS = {"requests_in_demand", "trips_dropped_off_network", "requests", "completed",
               "reneged", "failed", "fleet_size", "chargers"}
-LEGEND_OUTSIDE = {"loc": "upper left", "bbox_to_anchor": (1.01, 1), "fontsize": 8,
-                  "frameon": False}
+
+
+def _legend_outside(ax, **kwargs) -> None:
+    """The legend to the right of the plot, off the data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8, frameon=False, **kwargs)
 
 
 def compare_title(what: str, scenario) -> str:
@@ -79,7 +82,7 @@ def leg_scatter(pairs: pd.DataFrame, title: str, max_points: int = 20000) -> byt
     ax.set_xlabel("teleport estimate (min)")
     ax.set_ylabel("SUMO (min)")
     ax.set_title(title.replace("\n", f" ({len(pairs):,} legs)\n", 1), fontsize=9)
-    ax.legend(markerscale=3, **LEGEND_OUTSIDE)
+    _legend_outside(ax, markerscale=3)
     return _png(fig)
 
 
@@ -96,7 +99,7 @@ def hourly_ratio(by_hour: pd.DataFrame, title: str) -> bytes:
     ax.set_xlabel("hour of day (local time, leg start)")
     ax.set_ylabel("SUMO / teleport leg time")
     _hour_axis(ax)
-    ax.legend(**LEGEND_OUTSIDE)
+    _legend_outside(ax)
     ax.set_title(title, fontsize=9)
     return _png(fig)
 
@@ -108,13 +111,13 @@ def pickup_histograms(teleport: pd.DataFrame, sumo: pd.DataFrame, title: str) ->
             for m, t in (("teleport", teleport), ("sumo", sumo))}
     finite = np.concatenate([v[np.isfinite(v)] for v in data.values()])
     top = float(np.percentile(finite, 99.5)) if finite.size else 1.0
-    bins = np.linspace(0, max(top, 1.0), 50)
+    bins = np.linspace(0, max(top, 1.0), 50).tolist()
     for mode, v in data.items():
         ax.hist(v[np.isfinite(v)], bins=bins, alpha=0.5, color=MODE_COLOURS[mode],
                 label=f"{mode} (mean {np.nanmean(v):.2f} min)" if v.size else mode)
     ax.set_xlabel("pickup time (min)")
     ax.set_ylabel("served trips")
-    ax.legend(**LEGEND_OUTSIDE)
+    _legend_outside(ax)
     ax.set_title(title, fontsize=9)
     return _png(fig)
 
@@ -128,7 +131,7 @@ def service_by_hour_plot(service: pd.DataFrame, title: str) -> bytes:
     ax.set_xlabel("hour of day (local time, request)")
     ax.set_ylabel("service level (%)")
     _hour_axis(ax)
-    ax.legend(**LEGEND_OUTSIDE)
+    _legend_outside(ax)
     ax.set_title(title, fontsize=9)
     return _png(fig)
 

@@ -111,7 +111,7 @@ def pickup_histogram(pickup_min: np.ndarray, path: Path, scenario) -> None:
     """Frequency of pickup times (minutes)."""
     fig, ax = plt.subplots(figsize=(7, 4))
     x = pickup_min[np.isfinite(pickup_min)]
-    ax.hist(x, bins=np.arange(0, max(5.0, np.ceil(x.max() if x.size else 5)) + 1, 1.0),
+    ax.hist(x, bins=np.arange(0, max(5.0, np.ceil(x.max() if x.size else 5)) + 1, 1.0).tolist(),
             color="tab:orange", edgecolor="white", label=f"served trips ({x.size:,})")
     ax.set_xlabel("pickup time (min)")
     ax.set_ylabel("trips")

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from evsumo.errors import EvsumoError
+from evsumo.scenario.model import Scenario
 from evsumo.view.positions import CarTracks, read_tracks
 
 
@@ -18,7 +19,7 @@ class ViewedRun:
     """What ``evsumo view`` shows of one run folder."""
 
     run_dir: Path
-    scenario: object
+    scenario: Scenario
     tracks: CarTracks
     chargers: pd.DataFrame | None
     end_s: float

@@ -22,14 +22,14 @@ from evsumo.view.backdrop import Backdrop
 from evsumo.view.positions import Frames
 
 STATE_COLOURS = {CarState[column.upper()]: (label, colour) for column, label, colour in STACK}
-_PLOTLY_COLOURS = {"lightgreen": "#90ee90", "darkgreen": "#006400", "gold": "#ffd700"}
 DIGITS = 5  # coordinates rounded to ~1 m: keeps the file small
 
 
 def _colour(name: str) -> str:
+    """A matplotlib colour name as the hex code plotly reads."""
     from matplotlib.colors import to_hex
 
-    return _PLOTLY_COLOURS.get(name) or to_hex(name)
+    return to_hex(name)
 
 
 def _rounded(values: np.ndarray) -> list:
@@ -74,9 +74,8 @@ def figure(frames: Frames, scenario, chargers: pd.DataFrame | None,
     labels = [t.strftime(CLOCK_FORMAT) for t in clock_times(scenario.start, frames.times_s)]
     plotly_frames = [{"name": str(f), "traces": car_traces, "data": _state_traces(frames, f)}
                      for f in range(len(frames.times_s))]
-    step = {"method": "animate", "args": None}
     slider = {"active": 0, "currentvalue": {"prefix": "time: "}, "pad": {"t": 40},
-              "steps": [{**step, "label": labels[f],
+              "steps": [{"method": "animate", "label": labels[f],
                          "args": [[str(f)], {"mode": "immediate", "frame": {"duration": 0},
                                              "transition": {"duration": 0}}]}
                         for f in range(len(labels))]}

@@ -23,6 +23,7 @@ from evsumo.network.build import grid_network
 from evsumo.network.load import read_net
 from evsumo.scenario import load_scenario, scenario_from_dict
 from evsumo.view.positions import CarTracks, frames, read_tracks
+from evsumo.view.run import open_run, write_map
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
 GRID_BOUNDS = [40.7505, 40.7620, -73.9885, -73.9740]  # inside the 8×8 grid of 200 m blocks
@@ -160,6 +161,17 @@ def test_view_of_a_sumo_run_draws_its_network_without_data(sumo_run, tmp_path, m
     x, y = np.array([net.convertLonLat2XY(lo, la) for lo, la in zip(lon, lat, strict=True)]).T
     off_street = np.minimum(np.abs((x + 100) % 200 - 100), np.abs((y + 100) % 200 - 100))
     assert off_street.max() < 12.0  # on a street of the 200 m grid (lane offset, junctions)
+    # the map's frames put a driving car where SUMO had it (frames fall on SUMO steps)
+    run = open_run(sumo_run)
+    shown, _, points = write_map(run, tmp_path / "again.html", step_s=60.0, backdrop="none")
+    at = points[np.isin(points["time_s"], shown.times_s)]
+    assert len(at) > 0
+    frame = np.searchsorted(shown.times_s, at["time_s"])
+    column = np.searchsorted(shown.cars, at["car"])
+    np.testing.assert_array_equal(shown.lat[frame, column], at["lat"])
+    _, _, none = write_map(run, tmp_path / "events.html", step_s=60.0, backdrop="none",
+                           use_fcd=False)
+    assert none is None
     # the event-log export works for a SUMO run too
     from evsumo.view.geojson import trajectories
 
@@ -168,6 +180,13 @@ def test_view_of_a_sumo_run_draws_its_network_without_data(sumo_run, tmp_path, m
     image = screenshot(out, tmp_path)
     assert pixels(image, GREY) > 2000  # the grid's streets
     assert pixels(image, RED) > 50
+
+
+def test_fcd_names_are_the_sumo_layers():
+    from evsumo.travel import sumo
+    from evsumo.view import fcd
+
+    assert fcd.FCD_FILE == sumo.OUTPUTS["fcd"][1] and fcd.FLEET_TYPE == sumo.FLEET_TYPE
 
 
 def test_view_bad_input_is_one_line(tmp_path, teleport_run, capsys, monkeypatch):

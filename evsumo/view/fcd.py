@@ -17,9 +17,11 @@ import numpy as np
 import pandas as pd
 
 from evsumo.errors import EvsumoError
-from evsumo.travel.sumo import FLEET_TYPE, OUTPUTS
 
-FCD_FILE = OUTPUTS["fcd"][1]
+#: ``evsumo.travel.sumo``'s names, repeated so that reading a run does not load the SUMO layer
+#: (tests/test_view.py checks they agree)
+FCD_FILE = "sumo_fcd.xml.gz"
+FLEET_TYPE = "evsumo_fleet"
 
 
 def _geo(path: Path) -> bool:

@@ -125,3 +125,19 @@ def frame_times(end_s: float, step_s: float) -> np.ndarray:
     if not step_s > 0:
         raise EvsumoError(f"frame step must be positive (got {step_s:g} s)")
     return np.arange(0.0, end_s + 1e-9, step_s)
+
+
+def with_fcd(shown: Frames, points: pd.DataFrame) -> Frames:
+    """``shown`` with SUMO's own positions (fcd rows ``car, time_s, lat, lon``) wherever SUMO
+    recorded a car at a frame's time, so a driving car is drawn on its road."""
+    if points.empty:
+        return shown
+    frame = np.searchsorted(shown.times_s, points["time_s"].to_numpy())
+    column = np.searchsorted(shown.cars, points["car"].to_numpy())
+    ok = ((frame < len(shown.times_s)) & (column < len(shown.cars)))
+    ok[ok] &= ((shown.times_s[frame[ok]] == points["time_s"].to_numpy()[ok])
+               & (shown.cars[column[ok]] == points["car"].to_numpy()[ok]))
+    lat, lon = shown.lat.copy(), shown.lon.copy()
+    lat[frame[ok], column[ok]] = points["lat"].to_numpy()[ok]
+    lon[frame[ok], column[ok]] = points["lon"].to_numpy()[ok]
+    return Frames(shown.times_s, shown.cars, lat, lon, shown.state)

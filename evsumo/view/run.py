@@ -53,37 +53,52 @@ def _written(path: Path, write) -> Path:
         raise EvsumoError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
+def fcd_points(run: ViewedRun, cars: np.ndarray) -> pd.DataFrame | None:
+    """SUMO's recorded positions of ``cars`` (lon/lat), if the run kept SUMO's fcd output."""
+    from evsumo.view.backdrop import scenario_net_file
+    from evsumo.view.fcd import FCD_FILE, fleet_fcd_lonlat
+
+    path = run.run_dir / FCD_FILE
+    if not path.is_file():
+        return None
+    return fleet_fcd_lonlat(path, scenario_net_file(run.scenario), set(cars.tolist()))
+
+
 def write_map(run: ViewedRun, out: Path, step_s: float = 300.0, max_cars: int | None = 500,
-              backdrop: str = "auto"):
-    """Write the animated HTML map of ``run`` to ``out``; the frames and backdrop drawn."""
+              backdrop: str = "auto", use_fcd: bool = True):
+    """Write the animated HTML map of ``run`` to ``out``; the frames, backdrop and fcd points.
+
+    With ``use_fcd`` and SUMO's fcd in the run, a driving car stands where SUMO had it at a
+    frame's time (frames on SUMO steps), not on the straight line between its events.
+    """
     from evsumo.view import html
     from evsumo.view.backdrop import backdrop_for, bounds_of
-    from evsumo.view.positions import frame_times, frames
+    from evsumo.view.positions import frame_times, frames, with_fcd
 
     if max_cars is not None and max_cars < 1:
         raise EvsumoError(f"--max-cars must be at least 1 (got {max_cars})")
     shown = frames(run.tracks, frame_times(run.end_s, step_s), max_cars)
+    points = fcd_points(run, shown.cars) if use_fcd else None
+    if points is not None:
+        shown = with_fcd(shown, points)
     drawn = backdrop_for(run.scenario, bounds_of(run.tracks.lat, run.tracks.lon), backdrop)
     fig = html.figure(shown, run.scenario, run.chargers, drawn)
     _written(Path(out), lambda p: html.write_html(fig, p, f"evsumo view: {run.scenario.name}"))
-    return shown, drawn
+    return shown, drawn, points
 
 
-def write_trajectories(run: ViewedRun, out: Path, cars: np.ndarray) -> tuple[int, str]:
+def write_trajectories(run: ViewedRun, out: Path, cars: np.ndarray,
+                       points: pd.DataFrame | None = None) -> tuple[int, str]:
     """Write the GeoJSON trajectories of ``cars``; (features, what they are).
 
-    A SUMO run that kept SUMO's fcd output gives each leg along the roads; any other run the
-    driven spans of its event log.
+    With SUMO's fcd ``points`` (:func:`fcd_points`) each leg runs along the roads; without, the
+    driven spans of the event log.
     """
     from evsumo.view import geojson
-    from evsumo.view.backdrop import scenario_net_file
-    from evsumo.view.fcd import FCD_FILE, fleet_fcd_lonlat
 
-    fcd_file = run.run_dir / FCD_FILE
-    if fcd_file.is_file():
-        points = fleet_fcd_lonlat(fcd_file, scenario_net_file(run.scenario), set(cars.tolist()))
+    if points is not None:
         collection = geojson.fcd_trajectories(points, run.tracks, run.scenario.start)
-        what = f"SUMO legs along the roads, from {FCD_FILE}"
+        what = "SUMO legs along the roads, from SUMO's fcd output"
     else:
         collection = geojson.trajectories(run.tracks, run.scenario.start, cars)
         what = "driven spans"

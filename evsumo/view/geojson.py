@@ -24,13 +24,18 @@ from evsumo.view.positions import STATE_NAMES, CarTracks
 LOCAL_TIME = ZoneInfo("America/New_York")
 
 
+def unix_time(local: pd.Timestamp) -> float:
+    """Unix time of a New York clock time (the hour skipped in spring counts as the next)."""
+    return local.tz_localize(LOCAL_TIME, ambiguous=True, nonexistent="shift_forward").timestamp()
+
+
 def trajectories(tracks: CarTracks, start, cars: np.ndarray | None = None) -> dict:
     """The FeatureCollection of the driven spans of ``cars`` (default: every car)."""
     legs = tracks.driving_legs()
     legs = legs[legs["car"].isin(tracks.cars if cars is None else cars)
                 & np.isfinite(legs[["lat0", "lon0", "lat1", "lon1"]].to_numpy()).all(axis=1)]
     t0 = pd.Timestamp(start)
-    epoch = t0.tz_localize(LOCAL_TIME).timestamp()
+    epoch = unix_time(t0)
     features = []
     for row in legs.itertuples(index=False):
         coords = [[round(row.lon0, 6), round(row.lat0, 6), 0, round(epoch + row.start_s, 1)],
@@ -51,7 +56,7 @@ def fcd_trajectories(points: pd.DataFrame, tracks: CarTracks, start) -> dict:
     """The FeatureCollection of SUMO's fleet legs (:func:`evsumo.view.fcd.fleet_fcd_lonlat`):
     one LineString per SUMO vehicle (a leg) through every recorded step, along the roads."""
     t0 = pd.Timestamp(start)
-    epoch = t0.tz_localize(LOCAL_TIME).timestamp()
+    epoch = unix_time(t0)
     spans = tracks.spans()
     features = []
     for vehicle, leg in points.sort_values(["vehicle", "time_s"], kind="stable").groupby(

@@ -33,7 +33,7 @@ def _cmd_fields(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (sub-commands registered by their modules)."""
     from evsumo import __version__
-    from evsumo.cli import batch, compare, data, net, run
+    from evsumo.cli import batch, compare, data, net, run, view
 
     parser = argparse.ArgumentParser(
         prog="evsumo", description="Electric ride-hailing fleet simulator for New York City "
@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     net.register(sub)
     batch.register(sub)
     compare.register(sub)
-    __import__("evsumo.cli.view", fromlist=["register"]).register(sub)
+    view.register(sub)
     return parser
 
 

@@ -40,15 +40,20 @@ def test_the_table_covers_every_kind_of_input():
 
 
 @pytest.mark.parametrize("case", bad_inputs.CASES, ids=[c.name for c in bad_inputs.CASES])
-def test_bad_input_is_refused_with_one_line_naming_it(case, tmp_path, grid, capsys):
-    code = main(bad_inputs.prepare(case, tmp_path / "case", grid))
+def test_bad_input_is_refused_with_one_line_naming_it(case, tmp_path, grid, capsys,
+                                                     monkeypatch):
+    argv = bad_inputs.prepare(case, tmp_path / "case", grid)
+    monkeypatch.chdir(tmp_path / "case")   # as the tool runs it: --set paths are from here
+    code = main(argv)
     out, err = capsys.readouterr()
     assert code == 2, (out, err)
     assert "Traceback" not in err + out
     lines = [line for line in err.splitlines() if line.strip()]
-    assert lines and lines[0].startswith("evsumo: error: "), err
+    # notes (info lines such as SUMO's start) may come first; the error is one line, the last
+    errors = [line for line in lines if line.startswith("evsumo: error: ")]
+    assert len(errors) == 1 and lines[-1] == errors[0], err
     for needle in case.needles:
-        assert needle in lines[0], (needle, lines[0])
+        assert needle in errors[0], (needle, errors[0])
 
 
 # -- inputs that are accepted, on purpose ----------------------------------------------------
@@ -74,7 +79,8 @@ def test_a_start_with_a_utc_offset_is_converted_to_new_york_time(tmp_path, writt
     assert from_file.start.tzinfo is None
 
 
-def test_unsorted_trip_times_are_sorted_not_refused(tmp_path, capsys):
+def test_unsorted_trip_times_are_sorted_not_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     rows = bad_inputs.GOOD_TRIPS.splitlines(keepends=True)
     (tmp_path / "trips.csv").write_text(bad_inputs.HEADER + "".join(reversed(rows)))
     case = bad_inputs.Case("accepted/unsorted", bad_inputs.trip_file(
@@ -86,7 +92,8 @@ def test_unsorted_trip_times_are_sorted_not_refused(tmp_path, capsys):
     assert json.loads((tmp_path / "run" / "kpis.json").read_text())["requests"] == 3
 
 
-def test_a_region_key_admits_another_city(tmp_path):
+def test_a_region_key_admits_another_city(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     (tmp_path / "trips.csv").write_text(bad_inputs.HEADER + bad_inputs.BOSTON)
     case = bad_inputs.Case("accepted/boston", bad_inputs.trip_file(
         "--set", "demand.region=[42.2, 42.5, -71.2, -70.9]",

@@ -121,10 +121,24 @@ def test_no_command_prints_help_and_fails(capsys):
     assert "usage" in capsys.readouterr().out
 
 
-def test_policies_lists_the_built_ins(capsys):
+def listed_policies(text: str) -> dict[str, dict[str, tuple[str, str]]]:
+    """``evsumo policies`` output as {key: {name: (description, parameters)}}."""
+    out: dict[str, dict[str, tuple[str, str]]] = {}
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if not line.startswith(" "):
+            key = line.split(" ", 1)[0]
+            out[key] = {}
+        elif not line.strip().startswith("parameters: "):
+            name, description = line.strip().split("  ", 1)
+            params = lines[i + 1].strip().removeprefix("parameters: ")
+            out[key][name] = (description.strip(), params)
+    return out
+
+
+def test_policies_lists_names_descriptions_and_parameters(capsys):
     assert main(["policies"]) == 0
-    text = capsys.readouterr().out
-    lines = dict(line.split(": ", 1) for line in text.strip().splitlines())
+    listed = listed_policies(capsys.readouterr().out)
     expected = {
         "matching.available": {"idle", "idle_charging_waiting", "idle_charging_waiting_driving",
                                "charging_min_time"},
@@ -135,9 +149,20 @@ def test_policies_lists_the_built_ins(capsys):
     registries = {"matching.available": AVAILABLE_SETS, "matching.policy": SELECTORS,
                   "charging.threshold": THRESHOLDS, "charging.charger_choice": CHARGER_CHOICES}
     for key, names in expected.items():
-        listed = set(lines[key].split(", "))
-        assert names <= listed, key
-        assert listed == set(registries[key].names()), key
+        assert names <= set(listed[key]), key
+        assert set(listed[key]) == set(registries[key].names()), key
+        for name, (description, _) in listed[key].items():
+            doc = registries[key].get(name).__doc__.strip().splitlines()[0]
+            assert description == doc, (key, name)
+    # the scenario keys each reads: found in its source, only fields of its section
+    assert listed["matching.policy"]["power_of_d"][1] == "matching.d"
+    assert listed["matching.policy"]["closest"][1] == "none"
+    assert listed["matching.policy"]["adaptive_d"][1] == ", ".join(
+        f"matching.adaptive_{k}" for k in ("high_soc", "max_d", "start_d", "threshold", "window"))
+    assert listed["matching.available"]["charging_min_time"][1] == "matching.min_charging_min"
+    assert listed["charging.charger_choice"]["power_of_d"][1] == "charging.charger_d"
+    assert listed["charging.threshold"]["night"][1] == ", ".join(
+        f"charging.{k}" for k in ("day_value", "night_end_h", "night_start_h", "night_value"))
 
 
 def test_scenario_fields_lists_every_key(capsys):

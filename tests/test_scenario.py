@@ -212,9 +212,10 @@ def test_bad_trip_files_name_the_file_and_the_problem(tmp_path, name):
 
 
 def test_missing_trip_file_is_named(tmp_path):
-    s = load_scenario(QUICK, ["demand.source='file'", f"demand.file='{tmp_path / 'gone.csv'}'"])
-    with pytest.raises(EvsumoError, match="gone.csv"):
-        run_scenario(s, out=tmp_path / "run", progress=False)
+    """Found missing when the scenario loads, before any run folder is made."""
+    with pytest.raises(EvsumoError, match="demand.file: .*gone.csv' not found"):
+        load_scenario(QUICK, ["demand.source='file'", f"demand.file='{tmp_path / 'gone.csv'}'"])
+    assert not (tmp_path / "run").exists()
 
 
 def test_a_good_trip_file_runs(tmp_path):

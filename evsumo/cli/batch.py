@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import json
+import logging
 import os
-import sys
 from pathlib import Path
+
+from evsumo.cli.overrides import add_plugin_option, plugin_paths
+
+logger = logging.getLogger(__name__)
 
 BATCH_EPILOG = """\
 PATH is a scenario file, a folder (every *.toml under it), or a grid file:
@@ -47,6 +52,7 @@ def register(subparsers) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key in every run (repeatable)")
     p.add_argument("--no-plots", action="store_true", help="skip each run's PNG plots")
+    add_plugin_option(p)
     p.add_argument("--dry-run", action="store_true",
                    help="list the runs and whether they are finished; run nothing")
     p.set_defaults(func=cmd_batch)
@@ -67,7 +73,9 @@ def cmd_batch(args) -> int:
 
     if args.ray_address and args.executor != "ray":
         raise EvsumoError("--ray-address needs --executor ray")
-    overrides = tuple(args.set) + (("output.plots=false",) if args.no_plots else ())
+    plugins = plugin_paths(args)  # a worker loads them with the scenario's own `plugins`
+    overrides = (tuple(args.set) + (("output.plots=false",) if args.no_plots else ())
+                 + ((f"plugins={json.dumps(plugins)}",) if plugins else ()))
     runs = plan_batch(args.paths, overrides)
     out = args.out or _default_out(args.paths[0])
     if args.dry_run:
@@ -80,11 +88,10 @@ def cmd_batch(args) -> int:
     check_output_dir(out)
     jobs = args.jobs if args.jobs is not None else (
         None if args.executor == "ray" else os.cpu_count() or 1)
-    print(f"batch: {len(runs)} run{'' if len(runs) == 1 else 's'} into {out} ({args.executor}, "
-          f"{jobs or 'cluster'} at a time)", file=sys.stderr)
+    logger.info("batch: %d run%s into %s (%s, %s at a time)", len(runs),
+                "" if len(runs) == 1 else "s", out, args.executor, jobs or "cluster")
     outcomes = run_batch(runs, out, jobs=jobs, executor=args.executor,
-                         ray_address=args.ray_address,
-                         progress=lambda line: print(line, file=sys.stderr, flush=True))
+                         ray_address=args.ray_address, progress=logger.info)
     print(write_summary(out, runs, outcomes))
     failed = sum(o.status != "ok" for o in outcomes)
     print(f"summary: {out / 'summary.md'} ({len(runs) - failed} ok, {failed} failed)")

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from evsumo.cli.overrides import scenario_overrides
+from evsumo.cli.overrides import add_plugin_option, scenario_overrides
+from evsumo.cli.verbosity import quiet
 
 COMPARE_EPILOG = """\
 The SUMO run goes first (it snaps trips and chargers onto the roads); the teleport run replays
@@ -33,17 +34,17 @@ def register(subparsers) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any scenario key (repeatable), as in `evsumo run`")
     p.add_argument("--out", help="folder to write (default: <output.dir>/compare-NAME-TIME)")
-    p.add_argument("--progress", action="store_true", help="progress bars for both runs")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bars (shown by default on stderr, as with `run`)")
+    add_plugin_option(p)
     p.set_defaults(func=_cmd_compare)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from evsumo.compare import run_compare
 
-    quiet = [] if args.progress else ["output.progress=false"]
-    overrides = quiet + scenario_overrides(args)
-    result = run_compare(args.scenario, overrides, net=args.net, out=args.out,
-                         progress=args.progress)
+    result = run_compare(args.scenario, scenario_overrides(args), net=args.net, out=args.out,
+                         progress=not (args.no_progress or quiet(args)))
     t = result.tables
     print(f"{result.notes['scenario']}: {result.notes['trips']:,} trips, "
           f"{result.notes['fleet_size']:,} cars, net {result.notes['net']}; traffic: "

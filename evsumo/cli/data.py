@@ -20,6 +20,7 @@ from evsumo.demand.zones import TaxiZones
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import atomic_path
 from evsumo.output.run_folder import check_output_dir, make_dir
+from evsumo.paths import command_line_input
 from evsumo.scenario.load import new_york_local
 
 
@@ -99,7 +100,7 @@ def _add_load_options(parser: argparse.ArgumentParser) -> None:
 
 def _cmd_tlc(args) -> int:
     t0 = time.perf_counter()
-    files = list(args.files)
+    files = [command_line_input(f, "data tlc FILE") for f in args.files]
     if not files and not args.download:
         raise EvsumoError("data tlc: give TLC FILE(s) or --download KIND YYYY-MM")
     if args.out is None and files:
@@ -127,10 +128,11 @@ def _cmd_calibrate(args) -> int:
     _check_output_file(Path(args.out), "--out")
     if args.plot:
         _check_output_file(Path(args.plot), "--plot")
-    if len(args.trips) == 1 and _is_trip_table(args.trips[0]):
-        trips = read_trips(args.trips[0])
+    inputs = [command_line_input(f, "data calibrate TRIPS") for f in args.trips]
+    if len(inputs) == 1 and _is_trip_table(inputs[0]):
+        trips = read_trips(inputs[0])
     else:
-        trips, report = _load(args, args.trips, None, None)
+        trips, report = _load(args, inputs, None, None)
         print(report.to_text())
     try:
         cal = fit_correction(trips, distance=args.distance, seed=args.seed,
@@ -151,9 +153,10 @@ def _cmd_calibrate(args) -> int:
 def _cmd_synth(args) -> int:
     t0 = time.perf_counter()
     _check_output(args.out)
-    zones = TaxiZones.load(args.zones)
+    zones = TaxiZones.load(command_line_input(args.zones, "--zones") if args.zones else None)
     rng = np.random.default_rng(args.seed)
-    model = learn_demand(args.sample, zones, smoothing=args.smoothing,
+    sample = [command_line_input(f, "--from") for f in args.sample]
+    model = learn_demand(sample, zones, smoothing=args.smoothing,
                          manhattan_only=args.manhattan_only, rng=rng)
     trips = model.generate(args.trips_per_day, args.days, _parse_time(args.start, "--start"), rng)
     _write_trips(trips, args.out)
@@ -165,7 +168,7 @@ def _cmd_synth(args) -> int:
 
 
 def _load(args, files, start, end):
-    zones = TaxiZones.load(args.zones) if args.zones else None
+    zones = TaxiZones.load(command_line_input(args.zones, "--zones")) if args.zones else None
     return load_tlc(files, start=start, end=end, zones=zones,
                     rng=np.random.default_rng(args.seed),
                     lat_percentiles=args.lat_percentiles, lon_percentiles=args.lon_percentiles,

@@ -8,18 +8,45 @@ import select
 import signal
 import sys
 
+from evsumo.cli.overrides import add_plugin_option, plugin_paths
+from evsumo.cli.verbosity import EvsumoParser, configure_logging
 from evsumo.errors import EvsumoError
 from evsumo.interrupt import Terminated, exit_code, sigterm_raises
 
+#: (scenario key, registry, the scenario section its policies are configured by)
+POLICY_KEYS = (("matching.available", "AVAILABLE_SETS", "matching"),
+               ("matching.policy", "SELECTORS", "matching"),
+               ("charging.threshold", "THRESHOLDS", "charging"),
+               ("charging.charger_choice", "CHARGER_CHOICES", "charging"))
+
 
 def _cmd_policies(args) -> int:
-    from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
+    """Every registered policy name, its one-line description and the scenario keys it reads."""
+    import dataclasses
 
-    for reg, key in [(AVAILABLE_SETS, "matching.available"), (SELECTORS, "matching.policy"),
-                     (THRESHOLDS, "charging.threshold"),
-                     (CHARGER_CHOICES, "charging.charger_choice")]:
-        print(f"{key}: {', '.join(reg.names())}")
+    from evsumo import policies
+    from evsumo.plugins import load_plugins
+    from evsumo.scenario.model import SECTIONS
+
+    load_plugins(plugin_paths(args))
+    for key, registry_name, section in POLICY_KEYS:
+        registry = getattr(policies, registry_name)
+        fields = {f.name for f in dataclasses.fields(SECTIONS[section])}
+        print(f"{key} ({registry.kind}):")
+        infos = [registry.describe(name) for name in registry.names()]
+        width = max(len(info.name) for info in infos)
+        for info in infos:
+            origin = "" if info.module.startswith("evsumo.") else f" [{_origin(info.module)}]"
+            print(f"  {info.name:{width}}  {info.description or '(no description)'}{origin}")
+            reads = [f"{section}.{name}" for name in info.reads if name in fields]
+            print(f"  {'':{width}}  parameters: {', '.join(reads) or 'none'}")
     return 0
+
+
+def _origin(module: str) -> str:
+    """The file of a plugin module (plugin files have generated module names), else its name."""
+    loaded = sys.modules.get(module)
+    return getattr(loaded, "__file__", None) or module
 
 
 def _cmd_fields(args) -> int:
@@ -35,13 +62,17 @@ def build_parser() -> argparse.ArgumentParser:
     from evsumo import __version__
     from evsumo.cli import batch, compare, data, net, run
 
-    parser = argparse.ArgumentParser(
+    parser = EvsumoParser(
         prog="evsumo", description="Electric ride-hailing fleet simulator for New York City "
         "(Zhang & Varma's framework; teleport or SUMO travel).")
     parser.add_argument("--version", action="version", version=f"evsumo {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     run.register(sub)
-    p = sub.add_parser("policies", help="list the registered policies")
+    p = sub.add_parser("policies", help="list the registered policies, plugins included",
+                       description="Every registered policy name with its one-line "
+                       "description and the scenario keys it reads: the built-ins, those of "
+                       "installed packages (entry points evsumo.plugins) and --plugin ones.")
+    add_plugin_option(p)
     p.set_defaults(func=_cmd_policies)
     p = sub.add_parser("scenario", help="scenario helpers")
     ssub = p.add_subparsers(dest="scenario_command", metavar="SUBCOMMAND", required=True)
@@ -76,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    configure_logging(args)
     try:
         with sigterm_raises():
             code = int(args.func(args) or 0)

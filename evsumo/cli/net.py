@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
 from evsumo.network.build import (
@@ -12,6 +13,9 @@ from evsumo.network.build import (
     networks_dir,
     region_recipe,
 )
+from evsumo.paths import command_line_input
+
+logger = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -45,7 +49,8 @@ def register(subparsers) -> None:
 
 
 def _build(args: argparse.Namespace) -> int:
-    result = build_network(args.name, osm=args.osm, place=args.place, force=args.force,
+    osm = command_line_input(args.osm, "--osm") if args.osm else None
+    result = build_network(args.name, osm=osm, place=args.place, force=args.force,
                            root=args.networks)
     print(f"source: {result.source}")
     print(result.summary())
@@ -81,7 +86,8 @@ def _add_calibrate_traffic(subparsers) -> None:
         "when the scenario sets no background traffic.")
     p.add_argument("name", help="network name under networks/ (e.g. manhattan)")
     p.add_argument("--trips", required=True, metavar="SAMPLE",
-                   help="TLC trip file (Parquet/CSV; relative paths against $EVSUMO_DATA), "
+                   help="TLC trip file (Parquet/CSV; a relative path is looked for in the "
+                        "current folder, then in $EVSUMO_DATA), "
                         "e.g. tlc/samples/yellow_tripdata_2025-02_sample5k.parquet")
     p.add_argument("--hours", default="all", help="hours of day to verify with probe runs, "
                    "e.g. 0-23 or 7,8,17 (default all; others keep the curve's prediction)")
@@ -102,11 +108,12 @@ def _add_calibrate_traffic(subparsers) -> None:
 def _cmd_calibrate_traffic(args: argparse.Namespace) -> int:
     from evsumo.network.traffic import calibrate_traffic, parse_hours
 
-    result = calibrate_traffic(args.name, args.trips, hours=parse_hours(args.hours),
+    trips = command_line_input(args.trips, "--trips")
+    result = calibrate_traffic(args.name, trips, hours=parse_hours(args.hours),
                                tolerance=args.tolerance, probes=args.probes,
                                iterations=args.iterations, background_peak=args.background_peak,
                                budget_s=args.time_budget_min * 60.0, root=args.networks,
-                               seed=args.seed, log=lambda msg: print(msg, flush=True))
+                               seed=args.seed, log=logger.info)
     print(result.summary())
     print(f"written: {result.path}")
     return 0

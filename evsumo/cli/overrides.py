@@ -1,6 +1,25 @@
-"""Scenario overrides from command-line flags, shared by ``run`` and ``compare``."""
+"""Scenario overrides from command-line flags, shared by ``run``, ``compare`` and ``batch``."""
 
 from __future__ import annotations
+
+import json
+
+from evsumo.paths import command_line_input
+from evsumo.plugins import is_plugin_file
+
+
+def add_plugin_option(parser) -> None:
+    """``--plugin FILE_OR_MODULE`` (repeatable)."""
+    parser.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
+                        help="a Python file (.py) or module that registers user policies "
+                        "(repeatable), in addition to the scenario's `plugins`")
+
+
+def plugin_paths(args) -> list[str]:
+    """The ``--plugin`` values, files made absolute (found from the current folder, then
+    ``$EVSUMO_DATA``), so worker processes started elsewhere load the same files."""
+    return [str(command_line_input(p, f"plugin {p}").absolute()) if is_plugin_file(p) else p
+            for p in getattr(args, "plugin", None) or []]
 
 
 def scenario_overrides(args) -> list[str]:
@@ -37,8 +56,11 @@ def scenario_overrides(args) -> list[str]:
     put("duration_h", flag("hours"))
     put("matching.policy", flag("matching"))
     put("matching.d", flag("d"))
-    if flag("no_progress"):
+    if flag("no_progress") or flag("quiet"):
         out.append("output.progress=false")
+    plugins = plugin_paths(args)
+    if plugins:
+        out.append(f"plugins={json.dumps(plugins)}")
     if flag("no_plots"):
         out.append("output.plots=false")
     return out + list(flag("set") or [])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from evsumo.cli.overrides import scenario_overrides
+from evsumo.cli.overrides import add_plugin_option, scenario_overrides
 from evsumo.output.manifest import MANIFEST, help_text
 
 RUN_EPILOG = """\
@@ -48,6 +48,7 @@ def register(sub) -> None:
                    f"its {MANIFEST} lists are removed; other files are kept)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    add_plugin_option(p)
     p.set_defaults(func=_cmd_run)
 
 

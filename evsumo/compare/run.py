@@ -20,6 +20,7 @@ Order of work (folder ``out``):
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -38,6 +39,8 @@ from evsumo.output.manifest import MANIFEST
 from evsumo.output.run_folder import check_output_dir, make_dir
 from evsumo.scenario import load_scenario
 from evsumo.scenario.model import Scenario
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,7 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
         raise EvsumoError(f"{out_dir} already holds runs; give a new --out folder")
     make_dir(out_dir)
 
+    logger.info("compare 1/3: the SUMO run, into %s", out_dir / "sumo")
     sumo = run_scenario(sumo_scn, out=out_dir / "sumo", progress=progress)
     trips = write_inputs(sumo.run_dir, out_dir / "inputs")
     size = int(sumo.kpis["fleet_size"])
@@ -118,6 +122,7 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
             pd.DataFrame({"lat": lat, "lon": lon}).to_csv(part, index=False)
     tele_scn = load_scenario(path, [*overrides,
                                     *teleport_overrides(out_dir / "inputs", size, fleet_file)])
+    logger.info("compare 2/3: the teleport run on the same inputs, into %s", out_dir / "teleport")
     teleport = run_scenario(tele_scn, out=out_dir / "teleport", progress=progress)
 
     notes = same_inputs_check(sumo_scn, tele_scn, sumo, teleport, trips, size)
@@ -125,6 +130,7 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
                  net=sumo_scn.sumo.net, scenario=base.name, seed=base.seed,
                  demand_source=sumo_scn.demand.source,
                  sumo_wall_s=sumo.wall_s, teleport_wall_s=teleport.wall_s)
+    logger.info("compare 3/3: tables and report")
     result_tables = build_tables(sumo, teleport, sumo_scn.start)
     for name, df in result_tables.items():
         if name == "leg_pairs":  # one row per leg: large, so Parquet

@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import http.client
 import os
-import re
 import sys
 import tempfile
 import urllib.error
@@ -27,23 +26,13 @@ from tqdm import tqdm
 
 from evsumo.demand.tlc import check_columns
 from evsumo.errors import EvsumoError
+from evsumo.scenario.tlc_month import parse_month
 
 BASE_URL = "https://d37ci6vzurychx.cloudfront.net/trip-data"
 BASE_URL_ENV = "EVSUMO_TLC_URL"
 CACHE_ENV = "EVSUMO_CACHE"
-#: services whose monthly files :func:`evsumo.demand.tlc.load_tlc` reads
-KINDS = ("yellow", "green")
 TIMEOUT_S = 60.0
 _CHUNK = 1 << 20
-
-
-def parse_month(text: str) -> tuple[str, str]:
-    """``"yellow:2024-05"`` as ``("yellow", "2024-05")``; EvsumoError naming the format."""
-    match = re.fullmatch(r"\s*([a-z]+)\s*:\s*(\d{4})-(\d{2})\s*", text)
-    if not match or match.group(1) not in KINDS or not 1 <= int(match.group(3)) <= 12:
-        raise EvsumoError(f"TLC month {text!r}: expected KIND:YYYY-MM with KIND one of "
-                          f"{', '.join(KINDS)}, e.g. yellow:2024-05")
-    return match.group(1), f"{match.group(2)}-{match.group(3)}"
 
 
 def cache_dir() -> Path:

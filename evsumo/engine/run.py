@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import re
 import sys
 import time
@@ -25,6 +26,8 @@ from evsumo.output.run_folder import StagedRun
 from evsumo.scenario.load import write_scenario
 from evsumo.scenario.model import Scenario
 from evsumo.travel.factory import make_travel
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -147,7 +150,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
         _reraise(exc, staged, "results so far")
     run_dir = staged.commit()
     for line in travel.notes(run_dir):
-        print(line, file=sys.stderr)
+        logger.info("%s", line)
     return RunResult(run_dir, kpis, time.perf_counter() - started)
 
 

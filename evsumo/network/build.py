@@ -20,6 +20,7 @@ import gzip
 import hashlib
 import importlib.metadata
 import json
+import logging
 import os
 import re
 import shutil
@@ -36,6 +37,8 @@ import numpy as np
 import tomli_w
 
 from evsumo.errors import EvsumoError
+
+logger = logging.getLogger(__name__)
 
 RECIPE_FILE = "network.toml"
 
@@ -261,7 +264,7 @@ def download_osm(place: str, bounds: tuple[float, ...], dest: Path, name: str = 
             f"no OSM source for network {name!r}: {hint}or install osmnx "
             f"(pip install 'evsumo[osm]') to download {place or bounds!r}") from exc
     ox.settings.all_oneway = True  # save_graph_xml needs one OSM way per directed edge
-    print(f"downloading the drive network of {place or bounds!r} with osmnx ...", flush=True)
+    logger.info("downloading the drive network of %r with osmnx ...", place or bounds)
     try:
         if place:
             graph = ox.graph_from_place(place, network_type="drive", simplify=False)
@@ -335,6 +338,7 @@ def build_network(name: str, osm: Path | None = None, place: str = "", force: bo
         meta = json.loads(meta_file.read_text())
         if meta.get("key") == key:
             return BuildResult(out, meta["source"], True, time.perf_counter() - t0, meta["counts"])
+    logger.info("building network %r from %s (log files in %s)", name, source, build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     if not (region / RECIPE_FILE).exists():
         if osm is not None and data_dir is not None and osm.resolve().is_relative_to(
@@ -348,16 +352,20 @@ def build_network(name: str, osm: Path | None = None, place: str = "", force: bo
     input_args = (["--sumo-net-file", str(source)] if _is_sumo_net(source)
                   else ["--osm-files", str(source),
                         "--type-files", ",".join(str(_type_file(t)) for t in recipe.type_files)])
+    logger.info("netconvert pass 1: convert and clean")
     run_sumo_tool([sumo_binary("netconvert"), *input_args, *option_args(recipe.options),
                    "--output-file", str(first)], build_dir / "netconvert-pass1.log")
 
+    logger.info("finding the largest strongly connected part and capping speeds")
     second_args, counts = _postprocess_args(recipe, first, build_dir)
     tmp_out = build_dir / "pass2.net.xml.gz"
     if second_args:
+        logger.info("netconvert pass 2: keep those edges, apply the speed cap")
         run_sumo_tool([sumo_binary("netconvert"), "--sumo-net-file", str(first), *second_args,
                        "--output-file", str(tmp_out)], build_dir / "netconvert-pass2.log")
     else:
         shutil.copyfile(first, tmp_out)
+    logger.info("counting and checking the result")
     counts.update(net_counts(tmp_out, recipe.vclass))
     if recipe.largest_scc and counts["scc_edges"] != counts["edges_vclass"]:
         raise EvsumoError(f"network {name!r} is not strongly connected after pass 2 "
@@ -494,9 +502,9 @@ def resolve_net(name_or_path: str, data_dir: Path | None = None,
         result = build_network(name_or_path, root=root, data_dir=data_dir)
     except EvsumoError as exc:
         if built.exists():  # the source is gone but an earlier build is there: use it
-            print(f"note: using the existing {built} ({exc})")
+            logger.warning("note: using the existing %s (%s)", built, exc)
             return built
         raise EvsumoError(f"network {name_or_path!r} is not built and cannot be: {exc}") from exc
     if not result.cached:
-        print(result.summary())
+        logger.info("%s", result.summary())
     return result.net

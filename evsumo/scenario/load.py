@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-import os
 import tomllib
 import typing
 from datetime import datetime
@@ -15,16 +14,23 @@ from zoneinfo import ZoneInfo
 import numpy as np
 import tomli_w
 
+from evsumo import paths
 from evsumo.errors import EvsumoError
+from evsumo.paths import find_input, locate
+from evsumo.plugins import is_plugin_file, load_plugins
 from evsumo.region import Region, check_in_region
-from evsumo.scenario.model import SECTIONS, Scenario
+from evsumo.scenario.calibration import load_calibration
+from evsumo.scenario.model import SECTIONS, Scenario, check_field
 from evsumo.scenario.presets import apply_preset
+from evsumo.scenario.tlc_month import parse_month
 
 NEW_YORK = ZoneInfo("America/New_York")
 #: limits on what a scenario asks for (docs/scenario.md, "Validation")
 MAX_TIMESERIES_SAMPLES = 1_000_000
 MAX_SUMO_STEPS = 1_000_000
 MAX_TRIPS = 50_000_000
+#: a ``sumo.net`` value ending so is a file path, anything else a network name
+NET_SUFFIXES = (".net.xml", ".net.xml.gz")
 
 
 def _coerce(where: str, hint, value):
@@ -73,15 +79,6 @@ def new_york_local(value: datetime) -> datetime:
     if value.tzinfo is None:
         return value
     return value.astimezone(NEW_YORK).replace(tzinfo=None)
-
-
-def check_field(cls, key: str, value, where: str) -> None:
-    """Apply the field check of ``cls.key`` to ``value``; the message starts with ``where``."""
-    meta = next(f.metadata for f in dataclasses.fields(cls) if f.name == key)
-    if "check" in meta:
-        predicate, message = meta["check"]
-        if not predicate(value):
-            raise EvsumoError(f"{where}: {message} (got {value!r})")
 
 
 def _build(cls, data: dict, prefix: str):
@@ -139,8 +136,6 @@ def _cross_checks(s: Scenario) -> None:
         raise EvsumoError(f"scenario key demand.file: required when source = "
                           f"'{s.demand.source}' (or demand.files, demand.tlc_month)")
     if s.demand.tlc_month:
-        from evsumo.demand.tlc_download import parse_month
-
         try:
             parse_month(s.demand.tlc_month)
         except EvsumoError as exc:
@@ -205,23 +200,114 @@ def _parse_override(text: str) -> tuple[list[str], object]:
     return key.strip().split("."), value
 
 
-def scenario_from_dict(data: dict, overrides: typing.Iterable[str] = (),
-                       base_dir: Path = Path("."), data_dir: Path | None = None) -> Scenario:
-    """Build a validated :class:`Scenario` from a dict plus ``KEY=VALUE`` overrides."""
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+def path_keys() -> set[str]:
+    """The scenario keys that hold input paths (``path`` in their field metadata)."""
+    keys = {f.name for f in dataclasses.fields(Scenario) if f.metadata.get("path")}
+    for section, cls in SECTIONS.items():
+        keys |= {f"{section}.{f.name}" for f in dataclasses.fields(cls) if f.metadata.get("path")}
+    return keys
+
+
+def _is_path(key: str, text: str) -> bool:
+    """Whether ``text`` in the path key ``key`` is a path (not a network or module name)."""
+    if key == "sumo.net":
+        return text.endswith(NET_SUFFIXES)
+    if key == "plugins":
+        return is_plugin_file(text)
+    return bool(text)
+
+
+def _command_line_paths(key: str, value, data_dir: Path | None):
+    """An override's relative path(s) located from the current folder, then the data folder.
+
+    A path found is made absolute, so the scenario file's folder never applies to it; one
+    found nowhere is left as it is (its key is then checked from the current folder).
+    """
+    if isinstance(value, list):
+        return [_command_line_paths(key, v, data_dir) for v in value]
+    if not isinstance(value, str) or not _is_path(key, value):
+        return value
+    if key == "plugins":   # always used: a missing plugin is an error now
+        return str(find_input(value, Path.cwd(), data_dir, "plugin").absolute())
+    found = locate(value, Path.cwd(), data_dir)
+    return str(found.absolute()) if found is not None else value
+
+
+def _apply_overrides(data: dict, overrides: typing.Iterable[str],
+                     data_dir: Path | None) -> set[str]:
+    """Apply ``KEY=VALUE`` overrides to ``data`` in place; the path keys they set.
+
+    Paths in overrides come from the command line: they are relative to the current folder.
+    An override of ``plugins`` adds to the scenario's list (a loaded plugin stays loaded).
+    """
+    paths = path_keys()
+    from_command_line = set()
     for text in overrides:
         path, value = _parse_override(text)
+        key = ".".join(path)
+        if key in paths:
+            value = _command_line_paths(key, value, data_dir)
+            from_command_line.add(key)
         target = data
         for part in path[:-1]:
             target = target.setdefault(part, {})
             if not isinstance(target, dict):
                 raise EvsumoError(f"override {text!r}: {part} is not a section")
+        if key == "plugins":
+            value = list(data.get("plugins", [])) + (value if isinstance(value, list) else [value])
         target[path[-1]] = value
+    return from_command_line
+
+
+def _used_inputs(s: Scenario) -> list[tuple[str, str]]:
+    """``(key, path)`` of every input file the scenario's run reads through a path key."""
+    used = []
+    if s.fleet.placement == "file":
+        used.append(("fleet.placement_file", s.fleet.placement_file))
+    if s.chargers.placement == "file":
+        used.append(("chargers.file", s.chargers.file))
+    if s.travel.calibration:
+        used.append(("travel.calibration", s.travel.calibration))
+    if s.demand.source != "synthetic":
+        used += [("demand.file", s.demand.file)] if s.demand.file else []
+        used += [("demand.files", name) for name in s.demand.files]
+        if s.demand.source != "file" and s.demand.zones:
+            used.append(("demand.zones", s.demand.zones))
+    if s.travel.model == "sumo":
+        if s.sumo.background_file:
+            used.append(("sumo.background_file", s.sumo.background_file))
+        if s.sumo.net.endswith(NET_SUFFIXES):
+            used.append(("sumo.net", s.sumo.net))
+    return used
+
+
+def _find(s: Scenario, key: str, path: str, from_command_line: set[str]) -> Path:
+    """An input of the scenario by the rule of :mod:`evsumo.paths`, or an error naming every
+    place looked."""
+    if key in from_command_line:
+        return find_input(path, Path.cwd(), s.data_dir, f"--set {key}")
+    return find_input(path, s.base_dir, s.data_dir, f"scenario key {key}")
+
+
+def scenario_from_dict(data: dict, overrides: typing.Iterable[str] = (),
+                       base_dir: Path = Path("."), data_dir: Path | None = None) -> Scenario:
+    """Build a validated :class:`Scenario` from a dict plus ``KEY=VALUE`` overrides.
+
+    Relative paths in ``data`` are relative to ``base_dir``, those in ``overrides`` to the
+    current folder; either is then looked up in ``data_dir`` (default ``$EVSUMO_DATA``). The
+    scenario's plugins are loaded before its policy names are checked.
+    """
+    if data_dir is None:
+        data_dir = paths.data_dir()
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    from_command_line = _apply_overrides(data, overrides, data_dir)
     scenario = _build(Scenario, apply_preset(data), "")
-    if data_dir is None and os.environ.get("EVSUMO_DATA"):
-        data_dir = Path(os.environ["EVSUMO_DATA"])
     scenario = dataclasses.replace(scenario, base_dir=Path(base_dir), data_dir=data_dir)
+    load_plugins([str(_find(scenario, "plugins", p, from_command_line)) if is_plugin_file(p)
+                  else p for p in scenario.plugins])
     _cross_checks(scenario)
+    for key, path in _used_inputs(scenario):
+        _find(scenario, key, path, from_command_line)
     return _apply_calibration(scenario)
 
 
@@ -229,8 +315,6 @@ def _apply_calibration(scenario: Scenario) -> Scenario:
     """Take the correction factor and speed from ``travel.calibration`` when it names a file."""
     if not scenario.travel.calibration:
         return scenario
-    from evsumo.demand.calibrate import load_calibration
-
     path = scenario.resolve(scenario.travel.calibration)
     try:
         cal = load_calibration(path)

@@ -7,16 +7,22 @@ message, so loading validates everything in one place (:mod:`evsumo.scenario.loa
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
+from evsumo.errors import EvsumoError
+from evsumo.paths import locate, places
 from evsumo.region import NYC_BOUNDS
 
 
-def _f(default, doc: str, check=None, choices=None):
-    """A documented dataclass field; ``check`` is ``(predicate, message)``."""
+def _f(default, doc: str, check=None, choices=None, path: bool = False):
+    """A documented dataclass field; ``check`` is ``(predicate, message)``; ``path`` marks an
+    input path (or paths), resolved by the rule of :mod:`evsumo.paths`."""
     meta = {"doc": doc}
+    if path:
+        meta["path"] = True
     if check is not None:
         meta["check"] = check
     if choices is not None:
@@ -24,6 +30,15 @@ def _f(default, doc: str, check=None, choices=None):
     if isinstance(default, (list, dict)):
         raise TypeError("use tuples for sequence defaults")
     return field(default=default, metadata=meta)
+
+
+def check_field(cls, key: str, value, where: str) -> None:
+    """Apply the field check of ``cls.key`` to ``value``; the message starts with ``where``."""
+    meta = next(f.metadata for f in dataclasses.fields(cls) if f.name == key)
+    if "check" in meta:
+        predicate, message = meta["check"]
+        if not predicate(value):
+            raise EvsumoError(f"{where}: {message} (got {value!r})")
 
 
 POSITIVE = (lambda v: v > 0, "must be > 0")
@@ -72,7 +87,8 @@ class FleetSection:
                         "uniform in the demand bounds, or from `placement_file`",
                         choices=("pickups", "uniform", "file"))
     placement_file: str = _f("", "CSV/Parquet with lat, lon columns (placement = 'file'); "
-                             "a `soc` column there sets the initial SoC instead of the draw")
+                             "a `soc` column there sets the initial SoC instead of the draw",
+                             path=True)
 
 
 @dataclass(frozen=True)
@@ -89,7 +105,7 @@ class ChargerSection:
                                 "travel.speed_mph)", POSITIVE)
     percentile_bounds: tuple[float, float] = _f(
         (5.0, 95.0), "latitude/longitude percentile window for pickup-based sites", PERCENTILES)
-    file: str = _f("", "CSV/Parquet with lat, lon (and optional posts) columns")
+    file: str = _f("", "CSV/Parquet with lat, lon (and optional posts) columns", path=True)
 
 
 @dataclass(frozen=True)
@@ -155,7 +171,7 @@ class TravelSection:
     correction_factor: float = _f(1.35, "road miles per straight-line mile", within(0.5, 5))
     speed_mph: float = _f(11.21, "average speed (TLC 2024 taxis: 11.21 mph)", within(1, 100))
     calibration: str = _f("", "file from `evsumo data calibrate`; sets correction_factor and "
-                          "speed_mph")
+                          "speed_mph", path=True)
     trip_legs: str = _f("model", "passenger leg: model (the travel model drives it) or "
                         "recorded (the trip table's trip_duration_s truncated to whole minutes "
                         "and trip_distance_mi, where present; teleport only)",
@@ -164,7 +180,8 @@ class TravelSection:
 
 @dataclass(frozen=True)
 class SumoSection:
-    net: str = _f("manhattan", "network name under networks/ or a .net.xml(.gz) path")
+    net: str = _f("manhattan", "network name under networks/ or a .net.xml(.gz) path",
+                  path=True)
     mode: str = _f("meso", "SUMO model: meso (mesoscopic) or micro", choices=("meso", "micro"))
     step_s: float = _f(5.0, "SUMO step length, s (micro: use 1)", within(0.001, 60))
     routing: str = _f("astar", "routing algorithm", choices=("astar", "dijkstra", "CH"))
@@ -173,7 +190,8 @@ class SumoSection:
     gui: bool = _f(False, "run sumo-gui (needs a display)")
     outputs: tuple[str, ...] = _f((), "SUMO outputs to write into the run folder, e.g. "
                                   "[\"tripinfo\", \"fcd\"]")
-    background_file: str = _f("", "route/trip file of background (non-fleet) traffic")
+    background_file: str = _f("", "route/trip file of background (non-fleet) traffic",
+                              path=True)
     background_rate_per_h: float = _f(0.0, "random background trips per hour", within(0, 1_000_000))
     traffic_profile: bool = _f(True, "use networks/NAME/traffic.toml (`evsumo net "
                                "calibrate-traffic`: background rate and speed factor per hour) "
@@ -194,9 +212,9 @@ class DemandSection:
         NYC_BOUNDS, "teleport travel: [lat_min, lat_max, lon_min, lon_max] every trip end, "
         "station and car must lie in (SUMO travel: the network's area widened by 50 km)",
         BOUNDS)
-    file: str = _f("", "file: trip table path (CSV/Parquet); tlc/tlc_synth: TLC file(s), "
-                   "relative paths resolved against the data folder")
-    files: tuple[str, ...] = _f((), "tlc: several TLC files")
+    file: str = _f("", "file: trip table path (CSV/Parquet); tlc/tlc_synth: TLC file",
+                   path=True)
+    files: tuple[str, ...] = _f((), "tlc: several TLC files", path=True)
     tlc_month: str = _f("", "tlc/tlc_synth: a month of the TLC's trip records, KIND:YYYY-MM "
                         "(e.g. yellow:2024-05), downloaded into the cache when missing "
                         "(`evsumo data tlc --download`)")
@@ -207,7 +225,7 @@ class DemandSection:
                                               PERCENTILES)
     lon_percentiles: tuple[float, float] = _f((0.0, 100.0), "tlc: longitude percentile window",
                                               PERCENTILES)
-    zones: str = _f("", "taxi-zone GeoJSON/shapefile (default: the data folder's)")
+    zones: str = _f("", "taxi-zone GeoJSON/shapefile (default: the data folder's)", path=True)
 
 
 @dataclass(frozen=True)
@@ -233,6 +251,9 @@ class Scenario:
                            within(0, MAX_DURATION_H, low_open=True))
     seed: int = _f(1, "seed of every random draw (demand, placement, fractional d, SUMO)",
                    NON_NEGATIVE)
+    plugins: tuple[str, ...] = _f((), "Python files (.py) or module names that register user "
+                                  "policies, imported before the policy names are checked",
+                                  path=True)
     fleet: FleetSection = field(default_factory=FleetSection)
     chargers: ChargerSection = field(default_factory=ChargerSection)
     matching: MatchingSection = field(default_factory=MatchingSection)
@@ -252,13 +273,10 @@ class Scenario:
         return self.duration_h * 3600.0
 
     def resolve(self, path: str) -> Path:
-        """A path from the scenario, relative to the scenario file (or the data folder)."""
-        p = Path(path).expanduser()
-        if p.is_absolute():
-            return p
-        if (self.base_dir / p).exists() or self.data_dir is None:
-            return self.base_dir / p
-        return self.data_dir / p
+        """A path from the scenario by the rule of :mod:`evsumo.paths`: relative to the
+        scenario file's folder, else the data folder; where it would be if found nowhere."""
+        return locate(path, self.base_dir, self.data_dir) or places(path, self.base_dir,
+                                                                    self.data_dir)[0]
 
 
 SECTIONS = {

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import logging
 import math
 import os
 import shutil
@@ -41,6 +42,8 @@ from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
 from evsumo.travel.sumo_options import check_extra_args, in_run_folder, option_names, option_value
 from evsumo.travel.sumo_speed import HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
+
+logger = logging.getLogger(__name__)
 
 FLEET_TYPE = "evsumo_fleet"
 METERS_PER_MILE = 1609.344
@@ -151,8 +154,8 @@ class SumoTravel(TravelModel):
             traffic = {"background": BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)}
         else:
             source = f"{profile.path} ({profile.describe()})"
-            print(f"note: traffic from {source}; sumo.traffic_profile = false or a background "
-                  f"rate turns it off")
+            logger.info("note: traffic from %s; sumo.traffic_profile = false or a background "
+                     "rate turns it off", source)
             traffic = {"background": BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h,
                                                        start_h),
                        "speed_factor": HourlySpeedFactor(profile.speed_factor, start_h),
@@ -221,6 +224,8 @@ class SumoTravel(TravelModel):
         args = self.sumo_args(out_dir)
         log = option_value(args, "--error-log")
         self._log = Path(log) if log else None
+        logger.info("starting SUMO (%s, %s, step %g s) on %s", "sumo-gui" if self.gui else
+                    "libsumo", self.mode, self.step_s, self.net_file)
         try:
             sumo.start(args)
         except Exception as exc:  # libsumo raises its own types, traci may raise OSError too

@@ -23,6 +23,8 @@ from pathlib import Path
 from evsumo.errors import EvsumoError
 
 ENTRY_POINT_GROUP = "evsumo.plugins"
+#: module names of plugin files start so (the rest is a hash of the file's resolved path)
+PLUGIN_FILE_PREFIX = "evsumo_plugin_"
 
 
 def is_plugin_file(text: str) -> bool:
@@ -37,7 +39,7 @@ def _failed(what: str, exc: BaseException) -> EvsumoError:
 
 def _load_file(path: Path, what: str) -> None:
     path = path.resolve()
-    name = "evsumo_plugin_" + hashlib.sha256(str(path).encode()).hexdigest()[:16]
+    name = PLUGIN_FILE_PREFIX + hashlib.sha256(str(path).encode()).hexdigest()[:16]
     if name in sys.modules:
         return
     if not path.is_file():

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import logging
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -241,3 +245,101 @@ def test_fleet_size_flag_wins_over_sizing_from_demand():
         args = build_parser().parse_args(command + ["--fleet-size", "77"])
         s = load_scenario(None, ["fleet.size_from_demand=true", *scenario_overrides(args)])
         assert s.fleet.size == 77 and not s.fleet.size_from_demand
+
+
+# -- what reaches the terminal: results on stdout, notes and progress on stderr ---------------
+
+LEAF_COMMANDS = [["run"], ["policies"], ["scenario", "fields"], ["data", "tlc"],
+                 ["data", "calibrate"], ["data", "synth"], ["net", "build"], ["net", "info"],
+                 ["net", "calibrate-traffic"], ["batch"], ["compare"]]
+GRID_SCENARIO = """\
+name = "grid_small"
+start = 2024-05-01T07:40:00
+duration_h = 0.25
+[fleet]
+size = 10
+[chargers]
+count = 3
+[demand]
+source = "synthetic"
+rate_per_min = 1.5
+bounds = [40.7505, 40.7585, -73.9895, -73.979]
+"""
+
+
+def evsumo(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``python -m evsumo ARGS`` in a fresh process, stdout and stderr apart."""
+    env = dict(os.environ, PYTHONPATH=str(QUICK.parents[1]))
+    return subprocess.run([sys.executable, "-m", "evsumo", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.parametrize("command", LEAF_COMMANDS, ids=" ".join)
+def test_every_command_has_quiet_and_verbose(command, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([*command, "--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
+    assert "-q, --quiet" in text and "-v, --verbose" in text
+
+
+@pytest.mark.parametrize("argv, level", [
+    (["policies"], logging.INFO), (["policies", "-q"], logging.WARNING),
+    (["-q", "policies"], logging.WARNING), (["policies", "--verbose"], logging.DEBUG),
+    (["scenario", "fields", "-v"], logging.DEBUG)])
+def test_quiet_and_verbose_set_the_logging_level(argv, level, capsys):
+    assert main(argv) == 0
+    assert logging.getLogger("evsumo").level == level
+
+
+def test_quiet_and_verbose_together_are_refused(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["policies", "-q", "-v"])
+    assert info.value.code == 2
+
+
+def test_quiet_run_prints_results_on_stdout_and_nothing_on_stderr(tmp_path):
+    args = ["run", str(QUICK), "--hours", "0.5", "--no-plots"]
+    quiet = evsumo(*args, "-q", "--out", "q", cwd=tmp_path)
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+    assert "Service level" in quiet.stdout and "results: q\n" in quiet.stdout
+    normal = evsumo(*args, "--out", "n", cwd=tmp_path)
+    assert normal.returncode == 0
+    assert "sim-min" in normal.stderr                       # the progress bar, on stderr
+    assert "sim-min" not in normal.stdout
+    table = [line for line in quiet.stdout.splitlines() if "Service level" in line]
+    assert table == [line for line in normal.stdout.splitlines() if "Service level" in line]
+
+
+@pytest.mark.sumo
+def test_compare_shows_progress_and_sumo_says_it_starts(tmp_path):
+    from evsumo.network.build import grid_network
+
+    net = grid_network(tmp_path / "grid.net.xml", 6, 200.0)
+    (tmp_path / "grid.toml").write_text(GRID_SCENARIO)
+    done = evsumo("compare", "grid.toml", "--net", str(net), "--out", "cmp", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    err = done.stderr
+    for stage in ("compare 1/3: the SUMO run", "compare 2/3: the teleport run",
+                  "compare 3/3: tables and report"):
+        assert stage in err and stage not in done.stdout
+    assert err.count("sim-min") >= 2                          # a bar for each run
+    assert f"starting SUMO (libsumo, meso, step 5 s) on {net}" in err
+    assert "report: " in done.stdout and "leg time SUMO / teleport" in done.stdout
+
+
+@pytest.mark.sumo
+def test_net_build_prints_its_stages(tmp_path):
+    from evsumo.network.build import grid_network
+
+    source = grid_network(tmp_path / "grid.net.xml", 3, 100.0)
+    done = evsumo("net", "build", "tiny", "--osm", "grid.net.xml", "--networks", "nets",
+                  cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    for stage in (f"building network 'tiny' from {source}", "netconvert pass 1",
+                  "counting and checking the result"):
+        assert stage in done.stderr, done.stderr
+    assert "source: " in done.stdout
+    quiet = evsumo("net", "build", "tiny", "--osm", "grid.net.xml", "--networks", "nets",
+                   "--force", "-q", cwd=tmp_path)
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr

@@ -12,6 +12,7 @@ from evsumo.cli.overrides import add_plugin_option, plugin_paths
 from evsumo.cli.verbosity import EvsumoParser, configure_logging
 from evsumo.errors import EvsumoError
 from evsumo.interrupt import Terminated, exit_code, sigterm_raises
+from evsumo.plugins import PLUGIN_FILE_PREFIX
 
 #: (scenario key, registry, the scenario section its policies are configured by)
 POLICY_KEYS = (("matching.available", "AVAILABLE_SETS", "matching"),
@@ -44,9 +45,10 @@ def _cmd_policies(args) -> int:
 
 
 def _origin(module: str) -> str:
-    """The file of a plugin module (plugin files have generated module names), else its name."""
-    loaded = sys.modules.get(module)
-    return getattr(loaded, "__file__", None) or module
+    """Where a plugin's policy comes from: the file of a plugin file, else its module name."""
+    if not module.startswith(PLUGIN_FILE_PREFIX):
+        return module
+    return getattr(sys.modules.get(module), "__file__", None) or module
 
 
 def _cmd_fields(args) -> int:

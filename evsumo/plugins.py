@@ -23,7 +23,7 @@ from pathlib import Path
 from evsumo.errors import EvsumoError
 
 ENTRY_POINT_GROUP = "evsumo.plugins"
-#: module names of plugin files start so (the rest is a hash of the file's resolved path)
+#: module names of plugin files start so (then the file's stem and a hash of its resolved path)
 PLUGIN_FILE_PREFIX = "evsumo_plugin_"
 
 
@@ -39,7 +39,8 @@ def _failed(what: str, exc: BaseException) -> EvsumoError:
 
 def _load_file(path: Path, what: str) -> None:
     path = path.resolve()
-    name = PLUGIN_FILE_PREFIX + hashlib.sha256(str(path).encode()).hexdigest()[:16]
+    stem = "".join(c if c.isalnum() else "_" for c in path.stem)
+    name = f"{PLUGIN_FILE_PREFIX}{stem}_{hashlib.sha256(str(path).encode()).hexdigest()[:8]}"
     if name in sys.modules:
         return
     if not path.is_file():

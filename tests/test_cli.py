@@ -14,6 +14,7 @@ import pytest
 
 from evsumo.cli.main import build_parser, main
 from evsumo.cli.overrides import scenario_overrides
+from evsumo.cli.verbosity import terminal_logging
 from evsumo.output import manifest
 from evsumo.output.manifest import MANIFEST
 from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
@@ -287,9 +288,12 @@ def test_every_command_has_quiet_and_verbose(command, capsys):
     (["policies"], logging.INFO), (["policies", "-q"], logging.WARNING),
     (["-q", "policies"], logging.WARNING), (["policies", "--verbose"], logging.DEBUG),
     (["scenario", "fields", "-v"], logging.DEBUG)])
-def test_quiet_and_verbose_set_the_logging_level(argv, level, capsys):
-    assert main(argv) == 0
-    assert logging.getLogger("evsumo").level == level
+def test_quiet_and_verbose_set_the_logging_level(argv, level):
+    logger = logging.getLogger("evsumo")
+    before = logger.level
+    with terminal_logging(build_parser().parse_args(argv)):
+        assert logger.getEffectiveLevel() == level
+    assert logger.level == before   # a library user's logging is left as it was
 
 
 def test_quiet_and_verbose_together_are_refused(capsys):
@@ -343,3 +347,6 @@ def test_net_build_prints_its_stages(tmp_path):
     quiet = evsumo("net", "build", "tiny", "--osm", "grid.net.xml", "--networks", "nets",
                    "--force", "-q", cwd=tmp_path)
     assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+    verbose = evsumo("net", "build", "tiny", "--osm", "grid.net.xml", "--networks", "nets",
+                     "--force", "-v", cwd=tmp_path)
+    assert "evsumo.network.build: netconvert pass 1" in verbose.stderr   # -v names the logger

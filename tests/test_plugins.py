@@ -71,16 +71,40 @@ def test_policies_lists_a_plugin_with_its_description_and_parameters():
     assert lines[line + 1].strip() == "parameters: matching.d"
 
 
+HALF = '''\
+from evsumo.policies.registry import THRESHOLDS
+
+
+@THRESHOLDS.register("half")
+class Half:
+    """C(t) = one half, all day."""
+
+    def __init__(self, cfg, start):
+        pass
+
+    def value(self, now_s):
+        return 0.5
+'''
+
+
 def test_the_scenario_plugins_key_is_relative_to_the_scenario_file(tmp_path):
+    """The file's plugin beside the file, --plugin's in the current folder: both load."""
     folder = tmp_path / "study"
     folder.mkdir()
     shutil.copy(EXAMPLE, folder / "mine.py")
+    (tmp_path / "half.py").write_text(HALF)
     (folder / "s.toml").write_text('plugins = ["mine.py"]\n' + TINY.replace(
         "[fleet]", '[matching]\npolicy = "most_charged_nearby"\n[fleet]'))
-    done = evsumo("run", str(folder / "s.toml"), *SHORT, "--out", str(tmp_path / "run"),
+    done = evsumo("run", str(folder / "s.toml"), "--plugin", "half.py", "--set",
+                  "charging.threshold=half", *SHORT, "--out", str(tmp_path / "run"),
                   cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert json.loads((tmp_path / "run" / "kpis.json").read_text())["completed"] > 0
+    (folder / "mine.py").unlink()
+    gone = evsumo("run", str(folder / "s.toml"), *SHORT, "--out", "x", cwd=tmp_path)
+    assert gone.returncode == 2
+    assert gone.stderr.startswith(f"evsumo: error: scenario key plugins: 'mine.py' not found "
+                                  f"(looked in: {folder / 'mine.py'}")
 
 
 def test_an_installed_package_registers_through_its_entry_point(tmp_path):

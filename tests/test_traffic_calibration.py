@@ -144,7 +144,7 @@ def _tripinfo_factors(run_dir: Path) -> dict[str, list[float]]:
     return out
 
 
-def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
+def test_run_uses_profile_beside_network(tmp_path, monkeypatch, caplog):
     import gzip
 
     from evsumo.engine.run import run_scenario
@@ -166,8 +166,9 @@ def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
             "duration_h=0.25", "fleet.size=5", "chargers.count=2", "demand.rate_per_min=1.0",
             "demand.bounds=[40.7505, 40.7580, -73.9895, -73.9800]", "output.plots=false",
             "sumo.outputs=['tripinfo']"]
-    kpis = run_scenario(load_scenario(None, base), out=tmp_path / "run", progress=False).kpis
-    note = capsys.readouterr().out
+    with caplog.at_level("INFO", logger="evsumo"):   # the note is logged at info level
+        kpis = run_scenario(load_scenario(None, base), out=tmp_path / "run", progress=False).kpis
+    note = caplog.text
     assert "traffic from" in note and "speed factor 0.50-1.00" in note
     assert "background 0-3,600 veh/h" in note
     assert kpis["traffic_profile"].startswith(str(net.parent / "traffic.toml (per local hour"))

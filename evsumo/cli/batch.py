@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import os
 from pathlib import Path
 
 from evsumo.cli.overrides import add_plugin_option, plugin_paths
-
-logger = logging.getLogger(__name__)
+from evsumo.cli.verbosity import note_printer
 
 BATCH_EPILOG = """\
 PATH is a scenario file, a folder (every *.toml under it), or a grid file:
@@ -88,10 +86,12 @@ def cmd_batch(args) -> int:
     check_output_dir(out)
     jobs = args.jobs if args.jobs is not None else (
         None if args.executor == "ray" else os.cpu_count() or 1)
-    logger.info("batch: %d run%s into %s (%s, %s at a time)", len(runs),
-                "" if len(runs) == 1 else "s", out, args.executor, jobs or "cluster")
+    note = note_printer(args)
+    if note is not None:
+        note(f"batch: {len(runs)} run{'' if len(runs) == 1 else 's'} into {out} "
+             f"({args.executor}, {jobs or 'cluster'} at a time)")
     outcomes = run_batch(runs, out, jobs=jobs, executor=args.executor,
-                         ray_address=args.ray_address, progress=logger.info)
+                         ray_address=args.ray_address, progress=note)
     print(write_summary(out, runs, outcomes))
     failed = sum(o.status != "ok" for o in outcomes)
     print(f"summary: {out / 'summary.md'} ({len(runs) - failed} ok, {failed} failed)")

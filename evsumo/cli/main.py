@@ -9,7 +9,7 @@ import signal
 import sys
 
 from evsumo.cli.overrides import add_plugin_option, plugin_paths
-from evsumo.cli.verbosity import EvsumoParser, configure_logging
+from evsumo.cli.verbosity import EvsumoParser, terminal_logging
 from evsumo.errors import EvsumoError
 from evsumo.interrupt import Terminated, exit_code, sigterm_raises
 from evsumo.plugins import PLUGIN_FILE_PREFIX
@@ -109,9 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    configure_logging(args)
     try:
-        with sigterm_raises():
+        with sigterm_raises(), terminal_logging(args):
             code = int(args.func(args) or 0)
             sys.stdout.flush()
             return code

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import logging
 from pathlib import Path
 
+from evsumo.cli.verbosity import note_printer
 from evsumo.network.build import (
     build_network,
     cached_build_info,
@@ -14,8 +14,6 @@ from evsumo.network.build import (
     region_recipe,
 )
 from evsumo.paths import command_line_input
-
-logger = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -113,7 +111,7 @@ def _cmd_calibrate_traffic(args: argparse.Namespace) -> int:
                                tolerance=args.tolerance, probes=args.probes,
                                iterations=args.iterations, background_peak=args.background_peak,
                                budget_s=args.time_budget_min * 60.0, root=args.networks,
-                               seed=args.seed, log=logger.info)
+                               seed=args.seed, log=note_printer(args))
     print(result.summary())
     print(f"written: {result.path}")
     return 0

@@ -9,10 +9,10 @@ progress bars off), debug with ``-v``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
-
-HANDLER_NAME = "evsumo-cli"
+from collections.abc import Callable, Iterator
 
 
 class EvsumoParser(argparse.ArgumentParser):
@@ -36,16 +36,40 @@ def quiet(args: argparse.Namespace) -> bool:
     return bool(getattr(args, "quiet", False))
 
 
-def configure_logging(args: argparse.Namespace) -> None:
-    """Send the ``evsumo`` loggers to the current stderr at the level ``-q``/``-v`` ask for."""
+def note_printer(args: argparse.Namespace) -> Callable[[str], None] | None:
+    """Print a command's progress line on stderr, or None with ``-q``."""
+    if quiet(args):
+        return None
+    return lambda line: print(line, file=sys.stderr, flush=True)
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A handler writing to whatever ``sys.stderr`` is when a record comes."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass   # always the current sys.stderr
+
+
+@contextlib.contextmanager
+def terminal_logging(args: argparse.Namespace) -> Iterator[None]:
+    """While a command runs: the ``evsumo`` loggers to stderr at the level ``-q``/``-v`` ask
+    for (info by default); afterwards as before."""
     level = (logging.WARNING if quiet(args) else
              logging.DEBUG if getattr(args, "verbose", False) else logging.INFO)
-    root = logging.getLogger("evsumo")
-    for old in [h for h in root.handlers if h.get_name() == HANDLER_NAME]:
-        root.removeHandler(old)
-    handler = logging.StreamHandler(sys.stderr)
-    handler.set_name(HANDLER_NAME)
+    logger = logging.getLogger("evsumo")
+    handler = _StderrHandler()
     handler.setFormatter(logging.Formatter(
         "%(name)s: %(message)s" if level == logging.DEBUG else "%(message)s"))
-    root.addHandler(handler)
-    root.setLevel(level)
+    previous = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(level)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(previous)

@@ -150,7 +150,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
         _reraise(exc, staged, "results so far")
     run_dir = staged.commit()
     for line in travel.notes(run_dir):
-        logger.info("%s", line)
+        logger.warning("%s", line)
     return RunResult(run_dir, kpis, time.perf_counter() - started)
 
 

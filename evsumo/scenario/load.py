@@ -175,7 +175,7 @@ def _check_synthetic_bounds(s: Scenario) -> None:
 
 
 def _check_policy_names(s: Scenario) -> None:
-    """Policy names must be registered (built-ins, or user policies imported beforehand)."""
+    """Policy names must be registered (built-ins, or user policies of loaded plugins)."""
     from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
 
     for key, registry, name in [("matching.available", AVAILABLE_SETS, s.matching.available),
@@ -303,8 +303,9 @@ def scenario_from_dict(data: dict, overrides: typing.Iterable[str] = (),
     from_command_line = _apply_overrides(data, overrides, data_dir)
     scenario = _build(Scenario, apply_preset(data), "")
     scenario = dataclasses.replace(scenario, base_dir=Path(base_dir), data_dir=data_dir)
-    load_plugins([str(_find(scenario, "plugins", p, from_command_line)) if is_plugin_file(p)
-                  else p for p in scenario.plugins])
+    # command-line plugin files are absolute already: the relative ones are the file's
+    load_plugins([str(_find(scenario, "plugins", p, set())) if is_plugin_file(p) else p
+                  for p in scenario.plugins])
     _cross_checks(scenario)
     for key, path in _used_inputs(scenario):
         _find(scenario, key, path, from_command_line)

@@ -173,7 +173,8 @@ def test_sumo_failure_mid_run_is_a_clean_error_with_results_kept(grid, tmp_path,
     assert (out / "events.parquet").exists()
 
 
-def test_cars_sumo_removes_inside_a_step_fail_their_legs_quietly(grid, tmp_path, capfd):
+def test_cars_sumo_removes_inside_a_step_fail_their_legs_quietly(grid, tmp_path, capfd,
+                                                                 caplog):
     """micro with --time-to-teleport.remove: SUMO removes every car that waits 2 s (at a red
     light, behind a turning car) inside simulationStep and lists it as arrived."""
     args = ["--time-to-teleport", "2", "--time-to-teleport.remove", "true"]
@@ -194,6 +195,7 @@ def test_cars_sumo_removes_inside_a_step_fail_their_legs_quietly(grid, tmp_path,
     assert k["sumo_warnings"] == len(warned) >= k["removed_vehicles"]
     err = capfd.readouterr().err.splitlines()
     assert not [line for line in err if "Warning" in line]
-    assert [line for line in err if "SUMO" in line] == [
+    # one logged note instead (the command line shows it on stderr)
+    assert [r.getMessage() for r in caplog.records if "SUMO gave" in r.getMessage()] == [
         f"note: SUMO gave {len(warned):,} warnings (teleports, ...); they are in "
         f"{result.run_dir / 'sumo_log.txt'}"]

@@ -12,6 +12,7 @@ from its resolved path), so every scenario load may ask for its plugins again.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -81,8 +82,13 @@ def load_plugin(plugin: str | Path, base: Path | None = None) -> None:
         _load_module(text)
 
 
+@functools.cache
 def load_installed() -> None:
-    """Import the modules of the ``evsumo.plugins`` entry points of installed packages."""
+    """Import the modules of the ``evsumo.plugins`` entry points of installed packages.
+
+    Once per process, like the imports themselves (scanning the installed packages takes
+    ~15 ms, and every scenario load asks); a failure is not remembered and is raised again.
+    """
     for point in entry_points(group=ENTRY_POINT_GROUP):
         owner = f" (package {point.dist.name})" if point.dist is not None else ""
         try:

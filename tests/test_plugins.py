@@ -184,3 +184,29 @@ def test_ray_workers_load_the_plugin(tmp_path):
         shutil.rmtree(temp, ignore_errors=True)
     assert [o.status for o in outcomes] == ["ok"], [o.error for o in outcomes]
     assert outcomes[0].kpis["completed"] > 0
+
+
+def test_declared_parameters_win_over_the_ones_found_in_the_source():
+    from evsumo.policies.registry import Registry
+
+    registry = Registry("test policy")
+
+    @registry.register("found")
+    class Found:
+        """Reads two keys."""
+
+        def __init__(self, cfg):
+            self.a, self.b = cfg.alpha, self.cfg_like().beta
+
+        def cfg_like(self):
+            return self
+
+    @registry.register("declared", params=["alpha"])
+    def declared(cfg):
+        return cfg.alpha + cfg.gamma
+
+    assert registry.describe("found").description == "Reads two keys."
+    assert {"alpha", "beta"} <= set(registry.describe("found").reads)
+    assert "a" not in registry.describe("found").reads        # self.a is not the config's
+    assert registry.describe("declared").reads == ("alpha",)
+    assert registry.describe("declared").description == ""

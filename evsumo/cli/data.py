@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
+from evsumo.cli.verbosity import quiet
 from evsumo.demand.calibrate import fit_correction, plot_calibration, save_calibration
 from evsumo.demand.schema import read_trips
 from evsumo.demand.tlc import load_tlc
@@ -108,7 +109,8 @@ def _cmd_tlc(args) -> int:
     if args.out is not None:
         _check_output(args.out)
     if args.download:
-        path, fresh = download_month(*args.download, base_url=args.base_url)
+        path, fresh = download_month(*args.download, base_url=args.base_url,
+                                     progress=not quiet(args))
         print(f"{'downloaded' if fresh else 'in the cache'}: {path} "
               f"({path.stat().st_size:,} bytes, sha256 in {path.name}.sha256)")
         files.append(path)

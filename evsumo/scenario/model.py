@@ -20,7 +20,7 @@ from evsumo.region import NYC_BOUNDS
 def _f(default, doc: str, check=None, choices=None, path: bool = False):
     """A documented dataclass field; ``check`` is ``(predicate, message)``; ``path`` marks an
     input path (or paths), resolved by the rule of :mod:`evsumo.paths`."""
-    meta = {"doc": doc}
+    meta: dict[str, object] = {"doc": doc}
     if path:
         meta["path"] = True
     if check is not None:

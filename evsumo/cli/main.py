@@ -14,24 +14,20 @@ from evsumo.errors import EvsumoError
 from evsumo.interrupt import Terminated, exit_code, sigterm_raises
 from evsumo.plugins import PLUGIN_FILE_PREFIX
 
-#: (scenario key, registry, the scenario section its policies are configured by)
-POLICY_KEYS = (("matching.available", "AVAILABLE_SETS", "matching"),
-               ("matching.policy", "SELECTORS", "matching"),
-               ("charging.threshold", "THRESHOLDS", "charging"),
-               ("charging.charger_choice", "CHARGER_CHOICES", "charging"))
-
-
 def _cmd_policies(args) -> int:
     """Every registered policy name, its one-line description and the scenario keys it reads."""
     import dataclasses
 
-    from evsumo import policies
     from evsumo.plugins import load_plugins
+    from evsumo.policies import AVAILABLE_SETS, CHARGER_CHOICES, SELECTORS, THRESHOLDS
     from evsumo.scenario.model import SECTIONS
 
     load_plugins(plugin_paths(args))
-    for key, registry_name, section in POLICY_KEYS:
-        registry = getattr(policies, registry_name)
+    # (scenario key, registry, the scenario section its policies are configured by)
+    for key, registry, section in [("matching.available", AVAILABLE_SETS, "matching"),
+                                   ("matching.policy", SELECTORS, "matching"),
+                                   ("charging.threshold", THRESHOLDS, "charging"),
+                                   ("charging.charger_choice", CHARGER_CHOICES, "charging")]:
         fields = {f.name for f in dataclasses.fields(SECTIONS[section])}
         print(f"{key} ({registry.kind}):")
         infos = [registry.describe(name) for name in registry.names()]

@@ -14,6 +14,7 @@ from evsumo.errors import EvsumoError
 from evsumo.interrupt import Terminated, exit_code, sigterm_raises
 from evsumo.plugins import PLUGIN_FILE_PREFIX
 
+
 def _cmd_policies(args) -> int:
     """Every registered policy name, its one-line description and the scenario keys it reads."""
     import dataclasses

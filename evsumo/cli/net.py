@@ -104,7 +104,7 @@ def _add_calibrate_traffic(subparsers) -> None:
 
 
 def _cmd_calibrate_traffic(args: argparse.Namespace) -> int:
-    from evsumo.network.traffic import calibrate_traffic, parse_hours
+    from evsumo.calibration.traffic import calibrate_traffic, parse_hours
 
     trips = command_line_input(args.trips, "--trips")
     result = calibrate_traffic(args.name, trips, hours=parse_hours(args.hours),

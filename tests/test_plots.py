@@ -67,8 +67,10 @@ def test_stack_plot_has_local_clock_time_a_naming_title_and_the_legend_outside()
     plt.close(fig)
 
 
-def test_titles_name_the_sumo_model_and_network():
-    scenario = _scenario(travel={"model": "sumo"}, sumo={"net": "grid.net.xml", "mode": "micro"})
+def test_titles_name_the_sumo_model_and_network(tmp_path):
+    net = tmp_path / "grid.net.xml"
+    net.write_text("<net/>")  # scenario loading checks the input exists; the title only names it
+    scenario = _scenario(travel={"model": "sumo"}, sumo={"net": str(net), "mode": "micro"})
     assert "SUMO micro on grid.net.xml travel" in plots.run_title(scenario)
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -10,9 +12,7 @@ from tiny_sim import LAT0, LON0, tiny_sim
 
 from evsumo.domain.fleet import Fleet
 from evsumo.domain.states import CarState, TripState
-from evsumo.engine import setup
 from evsumo.engine.setup import matching_config
-from evsumo.errors import EvsumoError
 from evsumo.policies import AVAILABLE_SETS, SELECTORS
 from evsumo.policies.protocols import Candidates, Selector
 from evsumo.scenario.load import scenario_from_dict
@@ -345,28 +345,39 @@ def test_power_of_d_ranks_a_charging_car_by_its_soc_now():
 
 # -- user selectors: the protocol ---------------------------------------------------------------
 
-@SELECTORS.register("test_nearest_without_hooks")
-class NearestWithoutHooks:
-    """select() only: not a Selector (no after_arrival, no trajectory)."""
+BARE_SELECTOR = """\
+from evsumo.policies.registry import SELECTORS
 
+
+@SELECTORS.register("bare_nearest")
+class BareNearest:  # select() only: not a Selector (no after_arrival, no trajectory)
     def __init__(self, cfg, rng):
         pass
 
-    def select(self, cand: Candidates) -> int:
+    def select(self, cand):
         return int(cand.nearest(1)[0]) if cand.car.size else -1
+"""
 
 
-@SELECTORS.register("test_nearest_subclassing")
-class NearestSubclassing(Selector, NearestWithoutHooks):
-    """The same, subclassing the protocol: the optional hooks are inherited."""
+def test_a_selector_that_does_not_implement_the_protocol_is_refused(tmp_path):
+    """Through the command line in its own process: the registries of this one stay as built."""
+    plugin = tmp_path / "bare.py"
+    plugin.write_text(BARE_SELECTOR)
+    done = subprocess.run([sys.executable, "-m", "evsumo", "run", "--plugin", str(plugin),
+                           "--set", "matching.policy=bare_nearest", "--hours", "0.1",
+                           "--no-plots", "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    assert "matching policy 'bare_nearest' does not implement the Selector protocol" in done.stderr
+    assert "Traceback" not in done.stderr
 
 
-def test_a_selector_must_implement_the_protocol_and_subclassing_gives_the_hooks():
-    rng = setup.rng_streams(1)["matching"]
-    bad = scenario_from_dict({}, ["matching.policy='test_nearest_without_hooks'"])
-    with pytest.raises(EvsumoError, match="'test_nearest_without_hooks' does not implement the "
-                                          "Selector protocol"):
-        setup.build_policies(bad, rng)
-    good = scenario_from_dict({}, ["matching.policy='test_nearest_subclassing'"])
-    selector = setup.build_policies(good, rng).selector
-    assert selector.trajectory is None and selector.after_arrival(None, 0.0, True) is None
+def test_subclassing_the_protocol_gives_the_optional_hooks():
+    class Nearest(Selector):
+        def select(self, cand: Candidates) -> int:
+            return -1
+
+    selector = Nearest()
+    assert isinstance(selector, Selector)
+    assert selector.trajectory is None
+    assert selector.after_arrival(idle_fleet(2, 0.5), 0.0, True) is None

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import logging
 import math
 import os
 import shutil
@@ -45,15 +46,17 @@ from evsumo.travel.sumo_snap import RoadIndex, SnapReport
 from evsumo.travel.sumo_speed import HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
 
+logger = logging.getLogger(__name__)
+
 FLEET_TYPE = "evsumo_fleet"
 METERS_PER_MILE = 1609.344
 #: SUMO outputs a scenario may pass through: name -> (option, file in the run folder).
 OUTPUTS = {
-    "tripinfo": ("--tripinfo-output", "sumo_tripinfo.xml"),
-    "fcd": ("--fcd-output", "sumo_fcd.xml"),
-    "summary": ("--summary-output", "sumo_summary.xml"),
-    "vehroute": ("--vehroute-output", "sumo_vehroutes.xml"),
-    "statistics": ("--statistic-output", "sumo_statistics.xml"),
+    "tripinfo": ("--tripinfo-output", "sumo_tripinfo.xml.gz"),
+    "fcd": ("--fcd-output", "sumo_fcd.xml.gz"),
+    "summary": ("--summary-output", "sumo_summary.xml.gz"),
+    "vehroute": ("--vehroute-output", "sumo_vehroutes.xml.gz"),
+    "statistics": ("--statistic-output", "sumo_statistics.xml.gz"),
 }
 _EDGEDATA_FILE = "sumo_edgedata.xml"
 LOG_FILE = "sumo_log.txt"
@@ -181,8 +184,8 @@ class SumoTravel(TravelModel):
             traffic = {"background": BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)}
         else:
             source = f"{profile.path} ({profile.describe()})"
-            print(f"note: traffic from {source}; sumo.traffic_profile = false or a background "
-                  f"rate turns it off")
+            logger.info("note: traffic from %s; sumo.traffic_profile = false or a background "
+                     "rate turns it off", source)
             traffic = {"background": BackgroundTraffic(None, 0.0, seed + 1, profile.rate_per_h,
                                                        start_h),
                        "speed_factor": HourlySpeedFactor(profile.speed_factor, start_h),
@@ -251,6 +254,8 @@ class SumoTravel(TravelModel):
         args = self.sumo_args(out_dir)
         log = option_value(args, "--error-log")
         self._log = Path(log) if log else None
+        logger.info("starting SUMO (%s, %s, step %g s) on %s", "sumo-gui" if self.gui else
+                    "libsumo", self.mode, self.step_s, self.net_file)
         try:
             sumo.start(args)
         except Exception as exc:  # libsumo raises its own types, traci may raise OSError too

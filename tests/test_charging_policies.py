@@ -6,7 +6,7 @@ from datetime import datetime
 
 import numpy as np
 import pytest
-from tiny_sim import LAT0, LON0, tiny_sim
+from placed import LAT0, LON0, placed_sim, rows
 
 from evsumo.domain.fleet import Chargers
 from evsumo.domain.states import CarState
@@ -82,10 +82,10 @@ def test_always_threshold_is_constant():
 
 def test_threshold_drives_who_is_sent_to_charge():
     """Night policy from 22:30: an idle car at SoC 0.6 stays out by day, is sent at 23:00."""
-    sim = tiny_sim([(LAT0, LON0, 0.6), (LAT0, LON0 + 0.001, 0.4)],
-                   [(LAT0 + 0.01, LON0)],
-                   overrides=["start=2024-05-01T22:30:00", "charging.threshold='night'",
-                              "charging.day_value=0.4", "charging.night_value=0.95"], posts=4)
+    sim = placed_sim([(LAT0, LON0, 0.6), (LAT0, LON0 + 0.001, 0.4)],
+                     [(LAT0 + 0.01, LON0)],
+                     overrides=["start=2024-05-01T22:30:00", "charging.threshold='night'",
+                                "charging.day_value=0.4", "charging.night_value=0.95"], posts=4)
     sim.send_cars_to_chargers()          # 22:30: C = 0.4; SoC <= C is sent (inclusive)
     assert sim.fleet.state.tolist() == [CarState.IDLE, CarState.DRIVING_TO_CHARGER]
     sim.env.run(until=29 * M)
@@ -98,8 +98,8 @@ def test_threshold_drives_who_is_sent_to_charge():
 
 def test_a_car_left_waiting_is_sent_once_a_station_frees_room():
     """The policy keeps cars it could not place and looks at them again when a post frees."""
-    sim = tiny_sim([(LAT0, LON0, 0.3), (LAT0, LON0 + 0.001, 0.5)], [(LAT0 + 0.005, LON0)],
-                   overrides=["charging.alpha=1.0"], posts=1)
+    sim = placed_sim([(LAT0, LON0, 0.3), (LAT0, LON0 + 0.001, 0.5)], [(LAT0 + 0.005, LON0)],
+                     overrides=["charging.alpha=1.0"], posts=1)
     f, ch = sim.fleet, sim.chargers
     sim.send_cars_to_chargers()          # the emptier car takes the only post; none left
     assert f.state.tolist() == [CarState.DRIVING_TO_CHARGER, CarState.IDLE]
@@ -150,7 +150,7 @@ def test_alpha_rule_is_per_station():
 @pytest.mark.parametrize("alpha, sent", [(1.0, 2), (0.5, 4), (0.0, 7)])
 def test_send_cars_to_chargers_respects_alpha(alpha, sent):
     cars = [(LAT0 + 0.001 * i, LON0 + 0.002, 0.3) for i in range(7)]
-    sim = tiny_sim(cars, [(LAT0, LON0)], overrides=[f"charging.alpha={alpha}"], posts=2)
+    sim = placed_sim(cars, [(LAT0, LON0)], overrides=[f"charging.alpha={alpha}"], posts=2)
     sim.send_cars_to_chargers()
     assert int((sim.fleet.state == CarState.DRIVING_TO_CHARGER).sum()) == sent
     assert sim.chargers.driving_to[0] == sent
@@ -191,20 +191,20 @@ def test_cars_charge_in_arrival_order(posts):
     # distances to the station make the arrival order 2, 0, 3, 1, 4 (not the id order)
     offsets = [0.002, 0.003, 0.001, 0.0025, 0.004]
     cars = [(LAT0 + o, LON0, 0.85) for o in offsets]
-    sim = tiny_sim(cars, [(LAT0, LON0)], posts=posts)
+    sim = placed_sim(cars, [(LAT0, LON0)], posts=posts)
     log: list = []
     sim.env.process(occupancy_monitor(sim, log))
     for car in range(len(cars)):
         sim.drive_to_charger(car, 0)
     sim.env.run(until=10 * H)
     arrival_order = list(np.argsort(offsets))
-    sessions = sim.rec.sessions
-    assert [s[0] for s in sessions if s[-1] == "full"] == arrival_order
-    plug = {s[0]: s[3] for s in sessions}
-    arrive = {s[0]: s[2] for s in sessions}
+    sessions = rows(sim.rec.session_table())
+    assert [s.car for s in sessions if s.outcome == "full"] == arrival_order
+    plug = {s.car: s.plug_s for s in sessions}
+    arrive = {s.car: s.arrive_s for s in sessions}
     assert [arrive[c] for c in arrival_order] == sorted(arrive.values())
     assert [plug[c] for c in arrival_order] == sorted(plug.values())
-    end = {s[0]: s[4] for s in sessions}
+    end = {s.car: s.end_s for s in sessions}
     for earlier, later in zip(arrival_order, arrival_order[posts:], strict=False):
         # a queued car plugs in exactly when a post frees up, never earlier
         assert plug[later] >= end[earlier] - 1e-9
@@ -217,19 +217,19 @@ def test_cars_charge_in_arrival_order(posts):
 
 
 def test_a_full_charge_takes_energy_over_power():
-    sim = tiny_sim([(LAT0, LON0, 0.5)], [(LAT0, LON0)],
-                   overrides=["fleet.battery_kwh=40", "fleet.charge_rate_kw=10"])
+    sim = placed_sim([(LAT0, LON0, 0.5)], [(LAT0, LON0)],
+                     overrides=["fleet.battery_kwh=40", "fleet.charge_rate_kw=10"])
     sim.drive_to_charger(0, 0)
     sim.env.run(until=5 * H)
-    car, charger, arrive, plug, end, kwh, outcome = sim.rec.sessions[0]
-    assert outcome == "full" and kwh == pytest.approx(20.0)
-    assert end - plug == pytest.approx(20.0 / 10.0 * H)
+    (session,) = rows(sim.rec.session_table())
+    assert session.outcome == "full" and session.kwh == pytest.approx(20.0)
+    assert session.end_s - session.plug_s == pytest.approx(20.0 / 10.0 * H)
     assert sim.fleet.charged_kwh[0] == pytest.approx(20.0)
     assert sim.fleet.soc[0] == pytest.approx(1.0)
 
 
 def test_charging_stops_at_target_soc():
-    sim = tiny_sim([(LAT0, LON0, 0.5)], [(LAT0, LON0)], overrides=["charging.target_soc=0.8"])
+    sim = placed_sim([(LAT0, LON0, 0.5)], [(LAT0, LON0)], overrides=["charging.target_soc=0.8"])
     sim.drive_to_charger(0, 0)
     sim.env.run(until=5 * H)
     assert sim.fleet.soc[0] == pytest.approx(0.8)

@@ -8,9 +8,8 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from tiny_sim import prepared_sim
 
-from evsumo.engine.run import run_scenario
+from evsumo.engine.run import build_run, run_scenario
 from evsumo.scenario import load_scenario
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
@@ -66,19 +65,8 @@ def test_runs_in_one_process_do_not_leak_into_each_other(tmp_path):
     assert alone == again
 
 
-def test_a_hand_built_simulation_matches_run_scenario(tmp_path):
-    """tiny_sim.prepared_sim builds what run_scenario builds (the engine tests rely on it)."""
-    scenario = load_scenario(QUICK, [*SHORT, "seed=5"])
-    run_scenario(scenario, out=tmp_path, progress=False)
-    written = pd.read_parquet(tmp_path / "events.parquet")
-    sim = prepared_sim(QUICK, [*SHORT, "seed=5"])
-    sim.run(scenario.duration_s, scenario.output.timeseries_step_s)
-    assert table_hash(sim.rec.event_table()) == table_hash(written)
-
-
 def test_reserve_none_leaves_no_charger_reserve_in_the_feasibility_check():
-    with_reserve = prepared_sim(QUICK, ["duration_h=0.5"])
-    without = prepared_sim(QUICK,
-                           ["duration_h=0.5", "matching.reserve='none'"])
+    with_reserve = build_run(load_scenario(QUICK, ["duration_h=0.5"])).sim
+    without = build_run(load_scenario(QUICK, ["duration_h=0.5", "matching.reserve='none'"])).sim
     assert (with_reserve.demand.reserve_mi > 0).mean() > 0.9
     assert not without.demand.reserve_mi.any()

@@ -13,10 +13,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from tiny_sim import prepared_sim
 
 from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
-from evsumo.engine.run import run_scenario
+from evsumo.engine.run import build_run, run_scenario
 from evsumo.scenario import load_scenario
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
@@ -245,8 +244,9 @@ def test_energy_balance_per_car_from_the_files(run):
 @pytest.mark.parametrize("name", ["power_of_d-always-interrupt",
                                   "adaptive-driving_available-alpha0", "nearly_empty_batteries"])
 def test_energy_balance_per_car_on_the_simulation(name):
-    sim = prepared_sim(QUICK, CONFIGS[name])
-    sim.run(sim.scenario.duration_s, sim.scenario.output.timeseries_step_s)
+    with build_run(load_scenario(QUICK, CONFIGS[name])) as run:
+        run.simulate()
+    sim = run.sim
     f = sim.fleet
     final = f.soc * f.battery_kwh
     assert np.abs(f.initial_kwh + f.charged_kwh - f.consumed_kwh - final).max() < 1e-6

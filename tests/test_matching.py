@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from tiny_sim import LAT0, LON0, tiny_sim
+from placed import LAT0, LON0, placed_sim
 
 from evsumo.domain.fleet import Fleet
 from evsumo.domain.states import CarState, TripState
@@ -104,7 +104,7 @@ def paper_example_sim(*overrides: str):
         (0.0, LAT0 + 0.0005, LON0, LAT0 + 0.10, LON0),               # car 3's passenger
         (0.0, LAT0 - 0.06, LON0, LAT0 - 0.07, LON0),                 # car 4's far pickup
     ]
-    sim = tiny_sim(cars, stations, trips, overrides)
+    sim = placed_sim(cars, stations, trips, overrides)
     sim.drive_to_charger(0, 0)
     sim.drive_to_charger(1, 0)
     sim.start_trip(3, 1)
@@ -138,7 +138,8 @@ def test_paper_examples_in_a_running_fleet(policy, expected):
     if expected == 1:  # the waiting car left the queue; the charging car goes on charging
         assert len(sim.chargers.queue[0]) == 0
         assert sim.chargers.occupancy[0] == 1
-        assert sim.rec.sessions[-1][0] == 1 and sim.rec.sessions[-1][-1] == "left_queue"
+        last = sim.rec.session_table().iloc[-1]
+        assert last["car"] == 1 and last["outcome"] == "left_queue"
 
 
 def test_paper_example_three_policies_three_outcomes():
@@ -310,7 +311,7 @@ def charging_for_two_hours(*overrides: str):
     cars = [(*station, 0.05), (LAT0 + 0.01, LON0, 0.6)]
     # a long trip: more than SoC 0.05 holds, less than what car 0 holds after two hours
     trip = (0.0, LAT0, LON0, LAT0 + 0.15, LON0)
-    sim = tiny_sim(cars, [station], [trip], overrides)
+    sim = placed_sim(cars, [station], [trip], overrides)
     sim.drive_to_charger(0, 0)
     sim.env.run(until=2 * 3600)
     assert sim.fleet.state[0] == S.CHARGING

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from tiny_sim import LAT0, LON0, tiny_sim
+from placed import LAT0, LON0, placed_sim
 
 from evsumo.domain.states import CarState, TripState
 from evsumo.engine.setup import uniform_near_pickups
@@ -47,35 +47,35 @@ def test_paper_preset_in_sumo_mode_models_the_trip_leg_and_recorded_is_refused()
 def test_a_pickup_over_the_cap_is_not_made_and_the_request_reneges_with_a_reason():
     # the only car is 0.1 degree of latitude (about 6.9 miles, 37 min at 11.21 mph) away
     trip = (0.0, LAT0 + 0.1, LON0, LAT0 + 0.11, LON0)
-    capped = tiny_sim([(LAT0, LON0, 0.9)], [FAR_STATION], [trip],
-                      ["matching.max_pickup_min=30"])
+    capped = placed_sim([(LAT0, LON0, 0.9)], [FAR_STATION], [trip],
+                        ["matching.max_pickup_min=30"])
     capped.match(0)
     assert capped.rec.trip_state[0] == TripState.RENEGED
     assert capped.rec.trip_reason[0] == "pickup_over_max"
-    uncapped = tiny_sim([(LAT0, LON0, 0.9)], [FAR_STATION], [trip],
-                        ["matching.max_pickup_min=40"])
+    uncapped = placed_sim([(LAT0, LON0, 0.9)], [FAR_STATION], [trip],
+                          ["matching.max_pickup_min=40"])
     uncapped.match(0)
     assert uncapped.rec.trip_state[0] == TripState.MATCHED
 
 
 def test_the_reserve_factor_scales_the_energy_kept_for_the_nearest_charger():
     trip = (0.0, LAT0, LON0, LAT0 + 0.01, LON0)
-    plain = tiny_sim([(LAT0, LON0, 0.9)], [FAR_STATION], [trip])
-    paper = tiny_sim([(LAT0, LON0, 0.9)], [FAR_STATION], [trip], ["matching.reserve_factor=1.5"])
+    plain = placed_sim([(LAT0, LON0, 0.9)], [FAR_STATION], [trip])
+    paper = placed_sim([(LAT0, LON0, 0.9)], [FAR_STATION], [trip], ["matching.reserve_factor=1.5"])
     assert paper.demand.reserve_mi[0] == pytest.approx(1.5 * plain.demand.reserve_mi[0])
 
 
 def test_a_recorded_trip_leg_takes_the_recorded_minutes_and_miles():
     trip = (0.0, LAT0, LON0, LAT0 + 0.01, LON0)
     # SoC 0.99: above C(t) = 0.95, so the car is idle, not sent to charge
-    sim = tiny_sim([(LAT0, LON0, 0.99)], [FAR_STATION], [trip],
-                   ["travel.trip_legs='recorded'"], records=[(2.5, 779.0)])
+    sim = placed_sim([(LAT0, LON0, 0.99)], [FAR_STATION], [trip],
+                     ["travel.trip_legs='recorded'"], records=[(2.5, 779.0)])
     sim.run(3600.0, 60.0)
     assert sim.rec.trip_state[0] == TripState.COMPLETED
     assert sim.rec.trip_drive_s[0] == 720.0            # 12 min 59 s truncated to 12 min
     assert sim.rec.trip_drive_mi[0] == 2.5
     assert sim.demand.trip_mi[0] == 2.5                # feasibility and workload use it too
-    modelled = tiny_sim([(LAT0, LON0, 0.99)], [FAR_STATION], [trip], records=[(2.5, 779.0)])
+    modelled = placed_sim([(LAT0, LON0, 0.99)], [FAR_STATION], [trip], records=[(2.5, 779.0)])
     modelled.run(3600.0, 60.0)
     assert modelled.rec.trip_drive_mi[0] == pytest.approx(modelled.demand.trip_mi[0])
     assert modelled.rec.trip_drive_mi[0] != 2.5
@@ -86,8 +86,8 @@ def test_alpha_checked_once_per_arrival_lets_one_arrival_fill_a_station(check, s
     # one station, one post, alpha 1: once a car drives there, 1 free > 1 × 1 fails; checked
     # per car that stops the second car, checked once per arrival every car is sent
     cars = [(LAT0, LON0, 0.5), (LAT0 + 0.001, LON0, 0.6), (LAT0 + 0.002, LON0, 0.7)]
-    sim = tiny_sim(cars, [FAR_STATION], overrides=["charging.alpha=1.0",
-                                                   f"charging.alpha_check='{check}'"])
+    sim = placed_sim(cars, [FAR_STATION], overrides=["charging.alpha=1.0",
+                                                     f"charging.alpha_check='{check}'"])
     sim.send_cars_to_chargers()
     assert int((sim.fleet.state == CarState.DRIVING_TO_CHARGER).sum()) == sent
 
@@ -95,9 +95,9 @@ def test_alpha_checked_once_per_arrival_lets_one_arrival_fill_a_station(check, s
 def test_with_the_snapshot_a_car_sent_to_charge_is_still_matched_at_the_same_arrival():
     trip = (0.0, LAT0 + 0.001, LON0, LAT0 + 0.01, LON0)
     over = ["matching.available='idle'"]
-    without = tiny_sim([(LAT0, LON0, 0.5)], [FAR_STATION], [trip], over)
-    with_snapshot = tiny_sim([(LAT0, LON0, 0.5)], [FAR_STATION], [trip],
-                             [*over, "charging.snapshot=true"])
+    without = placed_sim([(LAT0, LON0, 0.5)], [FAR_STATION], [trip], over)
+    with_snapshot = placed_sim([(LAT0, LON0, 0.5)], [FAR_STATION], [trip],
+                               [*over, "charging.snapshot=true"])
     for sim in (without, with_snapshot):
         sim.env.process(sim.arrivals())
         sim.env.run(until=1.0)

@@ -6,13 +6,12 @@ Order of work (folder ``out``):
    road network (trips with an end off the network are dropped there).
 2. ``inputs/`` — the SUMO run's snapped trip table (``trips.parquet``, the trip-table schema
    with the recorded TLC columns when present) and its charger sites (``chargers.csv``).
+   With them ``inputs/fleet.parquet``: the SUMO run's cars as it placed them (before snapping)
+   and their initial SoC, as the run reports them (:attr:`RunResult.inputs`).
 3. ``teleport/`` — the same scenario in teleport mode with ``demand.source = "file"`` on that
-   trip table, ``chargers.placement = "file"``, ``fleet.size`` = the SUMO run's fleet and the
-   same seed. Fleet placement and initial SoC come from the scenario's own ``fleet`` stream
-   drawn on the same trip table, so they are the same cars (checked: positions by redrawing
-   them, SoC through the initial fleet energy); with ``fleet.placement = "uniform"`` (bounds
-   differ between a synthetic and a file source) the SUMO run's positions are written to
-   ``inputs/fleet.csv`` and used as a placement file instead.
+   trip table, ``chargers.placement = "file"``, ``fleet.placement = "file"`` on that fleet, and
+   the same seed: the same trips, stations and cars (checked from what both runs report), and
+   its ``scenario.toml`` reruns it on its own.
 4. the tables (:mod:`evsumo.compare.tables`) as CSV, ``compare.json`` and ``report.html``
    (:mod:`evsumo.compare.report`).
 """
@@ -30,7 +29,6 @@ import pandas as pd
 
 from evsumo.compare import tables
 from evsumo.demand.schema import OPTIONAL, REQUIRED
-from evsumo.engine import setup
 from evsumo.engine.run import RunResult, run_folder, run_scenario
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import atomic_path, write_text
@@ -38,6 +36,9 @@ from evsumo.output.manifest import MANIFEST
 from evsumo.output.run_folder import check_output_dir, make_dir
 from evsumo.scenario import load_scenario
 from evsumo.scenario.model import Scenario
+
+#: the SUMO run's cars (lat, lon as placed, initial soc) for the teleport run, in ``inputs/``
+FLEET_FILE = "fleet.parquet"
 
 
 @dataclass(frozen=True)
@@ -59,20 +60,23 @@ def sumo_overrides(net: str | None) -> list[str]:
     return out
 
 
-def teleport_overrides(inputs: Path, fleet_size: int, fleet_file: Path | None) -> list[str]:
+def teleport_overrides(inputs: Path, fleet_size: int) -> list[str]:
     """Overrides that replay the SUMO run's trips, chargers and fleet in teleport mode."""
-    out = ["travel.model='teleport'", "demand.source='file'",
-           f"demand.file={str(inputs / 'trips.parquet')!r}",
-           "chargers.placement='file'", f"chargers.file={str(inputs / 'chargers.csv')!r}",
-           "fleet.size_from_demand=false", f"fleet.size={int(fleet_size)}"]
-    if fleet_file is not None:
-        out += ["fleet.placement='file'", f"fleet.placement_file={str(fleet_file)!r}"]
-    return out
+    return ["travel.model='teleport'", "demand.source='file'",
+            f"demand.file={str(inputs / 'trips.parquet')!r}",
+            "chargers.placement='file'", f"chargers.file={str(inputs / 'chargers.csv')!r}",
+            "fleet.size_from_demand=false", f"fleet.size={int(fleet_size)}",
+            "fleet.placement='file'", f"fleet.placement_file={str(inputs / FLEET_FILE)!r}"]
 
 
-def write_inputs(sumo_dir: Path, inputs: Path) -> pd.DataFrame:
-    """The SUMO run's snapped trip table and charger sites, as teleport-run inputs."""
+def write_inputs(sumo: RunResult, inputs: Path) -> pd.DataFrame:
+    """The SUMO run's snapped trip table, charger sites and cars, as teleport-run inputs."""
+    sumo_dir = sumo.run_dir
     make_dir(inputs)
+    cars = sumo.inputs.cars
+    with atomic_path(inputs / FLEET_FILE) as part:
+        pd.DataFrame({"lat": cars.lat, "lon": cars.lon, "soc": cars.soc}).to_parquet(
+            part, index=False)
     trips = pd.read_parquet(sumo_dir / "trips.parquet")
     keep = [c for c in REQUIRED + OPTIONAL if c in trips.columns]
     with atomic_path(inputs / "trips.parquet") as part:
@@ -80,13 +84,6 @@ def write_inputs(sumo_dir: Path, inputs: Path) -> pd.DataFrame:
     with atomic_path(inputs / "chargers.csv") as part:
         shutil.copyfile(sumo_dir / "chargers.csv", part)
     return trips[keep]
-
-
-def _fleet_positions(scenario: Scenario, size: int, trips: pd.DataFrame):
-    """The initial car positions a run of ``scenario`` on ``trips`` draws (before snapping)."""
-    rng = setup.rng_streams(scenario.seed)["fleet"]
-    lat, lon, _ = setup.car_positions(scenario, size, trips, rng)
-    return lat, lon
 
 
 def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | None = None,
@@ -108,22 +105,16 @@ def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | N
     make_dir(out_dir)
 
     sumo = run_scenario(sumo_scn, out=out_dir / "sumo", progress=progress)
-    trips = write_inputs(sumo.run_dir, out_dir / "inputs")
+    write_inputs(sumo, out_dir / "inputs")
     size = int(sumo.kpis["fleet_size"])
-    fleet_file = None
-    if sumo_scn.fleet.placement == "uniform":
-        lat, lon = _fleet_positions(sumo_scn, size, trips)
-        fleet_file = out_dir / "inputs" / "fleet.csv"
-        with atomic_path(fleet_file) as part:
-            pd.DataFrame({"lat": lat, "lon": lon}).to_csv(part, index=False)
-    tele_scn = load_scenario(path, [*overrides,
-                                    *teleport_overrides(out_dir / "inputs", size, fleet_file)])
+    tele_scn = load_scenario(path, [*overrides, *teleport_overrides(out_dir / "inputs", size)])
     teleport = run_scenario(tele_scn, out=out_dir / "teleport", progress=progress)
 
-    notes = same_inputs_check(sumo_scn, tele_scn, sumo, teleport, trips, size)
+    notes = same_inputs_check(tele_scn, sumo, teleport, size)
     notes.update(traffic=sumo.kpis.get("traffic_profile", ""),
                  net=sumo_scn.sumo.net, scenario=base.name, seed=base.seed,
                  demand_source=sumo_scn.demand.source,
+                 fleet_placement=sumo_scn.fleet.placement,
                  sumo_wall_s=sumo.wall_s, teleport_wall_s=teleport.wall_s)
     result_tables = build_tables(sumo, teleport, sumo_scn.start)
     for name, df in result_tables.items():
@@ -163,8 +154,8 @@ def build_tables(sumo: RunResult, teleport: RunResult, start) -> dict[str, pd.Da
     }
 
 
-def same_inputs_check(sumo_scn: Scenario, tele_scn: Scenario, sumo: RunResult,
-                      teleport: RunResult, trips: pd.DataFrame, size: int) -> dict:
+def same_inputs_check(tele_scn: Scenario, sumo: RunResult, teleport: RunResult,
+                      size: int) -> dict:
     """Check that both runs had the same trips, chargers, cars and initial energy.
 
     Raises :class:`EvsumoError` when they did not (a comparison on different inputs would be
@@ -179,21 +170,17 @@ def same_inputs_check(sumo_scn: Scenario, tele_scn: Scenario, sumo: RunResult,
     t_ch = pd.read_csv(teleport.run_dir / "chargers.csv")
     same_chargers = s_ch.shape == t_ch.shape and np.allclose(s_ch.to_numpy(float),
                                                              t_ch.to_numpy(float))
-    if tele_scn.fleet.placement == "file":
-        same_cars = True  # the teleport run read the positions the SUMO run drew
-    else:
-        a = _fleet_positions(sumo_scn, size, trips)
-        b = _fleet_positions(tele_scn, size, pd.read_parquet(
-            Path(tele_scn.demand.file)))
-        same_cars = all(np.allclose(x, y) for x, y in zip(a, b, strict=True))
+    a, b = sumo.inputs.cars, teleport.inputs.cars
+    same_cars = all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     e_s, e_t = sumo.kpis.get("energy_initial_kwh"), teleport.kpis.get("energy_initial_kwh")
     same_soc = e_s is not None and e_t is not None and abs(e_s - e_t) < 1e-6 * max(1.0, e_s)
     checks = {"same_trips": bool(same_trips), "same_chargers": bool(same_chargers),
               "same_fleet_positions": bool(same_cars), "same_initial_energy": bool(same_soc),
-              "fleet_placement": tele_scn.fleet.placement, "trips": int(len(s_trips)),
+              "trips": int(len(s_trips)),
               "trips_dropped_off_network": int(sumo.kpis.get("trips_dropped_off_network", 0)),
               "fleet_size": int(size)}
-    failed = [k for k in ("same_trips", "same_chargers", "same_fleet_positions") if not checks[k]]
+    failed = [k for k in ("same_trips", "same_chargers", "same_fleet_positions",
+                          "same_initial_energy") if not checks[k]]
     if failed:
         raise EvsumoError(f"compare: the teleport run did not get the SUMO run's inputs "
                           f"({', '.join(failed)} failed); see {sumo.run_dir.parent}")

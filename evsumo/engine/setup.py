@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import pandas as pd
 
@@ -17,6 +19,22 @@ from evsumo.scenario.model import MAX_POSTS, Scenario
 from evsumo.travel.base import TravelModel
 
 RNG_STREAMS = ("demand", "fleet", "chargers", "matching", "travel")
+
+
+class Stations(NamedTuple):
+    """Charging-station sites (degrees) and their posts."""
+
+    lat: np.ndarray
+    lon: np.ndarray
+    posts: np.ndarray
+
+
+class Cars(NamedTuple):
+    """Car positions (degrees) and initial SoC (None: drawn from ``fleet``'s range)."""
+
+    lat: np.ndarray
+    lon: np.ndarray
+    soc: np.ndarray | None = None
 
 
 def rng_streams(seed: int) -> dict[str, np.random.Generator]:
@@ -85,7 +103,8 @@ def uniform_near_pickups(count: int, trips: pd.DataFrame, max_mi: float,
                       "(raise chargers.near_pickup_min)")
 
 
-def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Generator):
+def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Generator
+                  ) -> Stations:
     """Station sites and posts: random pickups in a percentile window, uniform (anywhere in
     the bounds or near a pickup), or a file."""
     c = scenario.chargers
@@ -93,14 +112,14 @@ def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Genera
         path = scenario.resolve(c.file)
         table = _points_file(path, "chargers.file")
         posts = _posts(table, path) if "posts" in table else np.full(len(table), c.posts)
-        return table["lat"].to_numpy(float), table["lon"].to_numpy(float), posts
+        return Stations(table["lat"].to_numpy(float), table["lon"].to_numpy(float), posts)
     if c.placement == "uniform":
         lat, lon = uniform_on_sphere(c.count, _bounds(scenario, trips), rng)
-        return lat, lon, np.full(c.count, c.posts)
+        return Stations(lat, lon, np.full(c.count, c.posts))
     if c.placement == "uniform_near_pickups":
         max_mi = c.near_pickup_min / 60.0 * scenario.travel.speed_mph
         lat, lon = uniform_near_pickups(c.count, trips, max_mi, rng)
-        return lat, lon, np.full(c.count, c.posts)
+        return Stations(lat, lon, np.full(c.count, c.posts))
     lo, hi = c.percentile_bounds
     lat, lon = trips.pickup_lat.to_numpy(), trips.pickup_lon.to_numpy()
     la, lb = np.percentile(lat, [lo, hi])
@@ -109,11 +128,11 @@ def charger_sites(scenario: Scenario, trips: pd.DataFrame, rng: np.random.Genera
     if pool.size == 0:
         raise EvsumoError("chargers: no pickup point inside chargers.percentile_bounds")
     pick = rng.choice(pool, size=c.count, replace=c.count > pool.size)
-    return lat[pick], lon[pick], np.full(c.count, c.posts)
+    return Stations(lat[pick], lon[pick], np.full(c.count, c.posts))
 
 
 def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame, rng: np.random.Generator
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+                  ) -> Cars:
     """Initial car positions: random pickup points, uniform in bounds, or from a file; and the
     initial SoC when the file has a ``soc`` column (else None: :func:`build_fleet` draws it)."""
     f = scenario.fleet
@@ -127,11 +146,11 @@ def car_positions(scenario: Scenario, size: int, trips: pd.DataFrame, rng: np.ra
             soc = table["soc"].to_numpy(float)[:size]
             if not ((soc >= 0) & (soc <= 1)).all():
                 raise EvsumoError(f"fleet placement file {f.placement_file}: soc outside [0, 1]")
-        return table["lat"].to_numpy(float)[:size], table["lon"].to_numpy(float)[:size], soc
+        return Cars(table["lat"].to_numpy(float)[:size], table["lon"].to_numpy(float)[:size], soc)
     if f.placement == "uniform":
-        return (*uniform_on_sphere(size, _bounds(scenario, trips), rng), None)
+        return Cars(*uniform_on_sphere(size, _bounds(scenario, trips), rng))
     pick = rng.integers(0, len(trips), size)
-    return trips.pickup_lat.to_numpy()[pick], trips.pickup_lon.to_numpy()[pick], None
+    return Cars(trips.pickup_lat.to_numpy()[pick], trips.pickup_lon.to_numpy()[pick])
 
 
 def site_label(scenario: Scenario, kind: str) -> str:

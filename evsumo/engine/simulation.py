@@ -15,6 +15,7 @@ import gc
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 import simpy
 
 from evsumo.domain.fleet import Chargers, Fleet
@@ -102,22 +103,22 @@ class Simulation:
             self._to_place.add(car)
         else:
             self._to_place.discard(car)
-        self.rec.event(self.env.now, "car", STATE_NAMES[state], car, trip, charger,
-                       f.soc[car], f.lat[car], f.lon[car])
+        self.rec.event(time_s=self.env.now, kind="car", state=STATE_NAMES[state], car=car,
+                       trip=trip, charger=charger, soc=f.soc[car], lat=f.lat[car], lon=f.lon[car])
 
     def _trip_state(self, trip: int, state: TripState, car: int = -1, reason: str = "") -> None:
         self.rec.trip_state[trip] = state
         if reason:
             self.rec.trip_reason[trip] = reason
         d = self.demand
-        self.rec.event(self.env.now, "trip", TRIP_STATE_NAMES[state], car, trip, -1, np.nan,
-                       d.pickup_lat[trip], d.pickup_lon[trip])
+        self.rec.event(time_s=self.env.now, kind="trip", state=TRIP_STATE_NAMES[state], car=car,
+                       trip=trip, lat=d.pickup_lat[trip], lon=d.pickup_lon[trip])
 
     def _charger_event(self, charger: int) -> None:
         c = self.chargers
         state = (ChargerState.BUSY if c.busy(charger) else ChargerState.AVAILABLE).name
-        self.rec.event(self.env.now, "charger", state, -1, -1, charger,
-                       np.nan, c.lat[charger], c.lon[charger])
+        self.rec.event(time_s=self.env.now, kind="charger", state=state, charger=charger,
+                       lat=c.lat[charger], lon=c.lon[charger])
 
     def _consume(self, car: int, miles: float) -> None:
         f = self.fleet
@@ -141,8 +142,9 @@ class Simulation:
             self.counters["failed_legs"] += 1
             by_reason = f"failed_legs_{result.failed}"
             self.counters[by_reason] = self.counters.get(by_reason, 0) + 1
-        self.rec.legs.append((car, trip, charger, leg.kind, leg.start_s, self.env.now,
-                              result.distance_mi, leg.estimate_mi, leg.estimate_s, outcome))
+        self.rec.leg(car=car, trip=trip, charger=charger, kind=leg.kind, start_s=leg.start_s,
+                     end_s=self.env.now, distance_mi=result.distance_mi,
+                     estimate_mi=leg.estimate_mi, estimate_s=leg.estimate_s, outcome=outcome)
 
     # -- arrivals ---------------------------------------------------------------------
     def arrivals(self):
@@ -393,8 +395,9 @@ class Simulation:
         f.soc[car] = min(1.0, f.soc[car] + kwh / f.battery_kwh)
         ch.occupancy[charger] -= 1
         self._charging_stale = True
-        self.rec.sessions.append((car, charger, f.queued_s[car], f.charge_start_s[car],
-                                  self.env.now, kwh, outcome))
+        self.rec.session(car=car, charger=charger, arrive_s=f.queued_s[car],
+                         plug_s=f.charge_start_s[car], end_s=self.env.now, kwh=kwh,
+                         outcome=outcome)
         f.charger[car] = -1
         f.charge_start_s[car] = np.nan
         f.process[car] = None
@@ -416,8 +419,8 @@ class Simulation:
             f.charger[car] = -1
         elif state == WAITING:
             ch.queue[charger].remove(car)
-            self.rec.sessions.append((car, charger, f.queued_s[car], np.nan, self.env.now,
-                                      0.0, "left_queue"))
+            self.rec.session(car=car, charger=charger, arrive_s=f.queued_s[car], plug_s=np.nan,
+                             end_s=self.env.now, kwh=0.0, outcome="left_queue")
             f.charger[car] = -1
         elif state == CHARGING:
             # No simpy Interrupt (an extra event and a thrown exception, ~10 us): the charge's
@@ -425,8 +428,8 @@ class Simulation:
             kwh = min(f.charge_kw * (self.env.now - f.charge_start_s[car]) / 3600.0,
                       (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh)
             self._end_charge(car, charger, max(float(kwh), 0.0), "interrupted")
-        self.rec.event(self.env.now, "interrupt", STATE_NAMES[state], car, -1, charger,
-                       f.soc[car], f.lat[car], f.lon[car])
+        self.rec.event(time_s=self.env.now, kind="interrupt", state=STATE_NAMES[state], car=car,
+                       charger=charger, soc=f.soc[car], lat=f.lat[car], lon=f.lon[car])
         self._set_state(car, IDLE, charger=charger)
         if state == CHARGING:
             self.serve_queue(charger)
@@ -441,8 +444,10 @@ class Simulation:
             queued = sum(len(q) for q in ch.queue)
             plugged = np.flatnonzero(f.state == CHARGING)
             soc_sum = f.soc.sum() + self._charged_kwh(plugged).sum() / f.battery_kwh
-            self.rec.samples.append((self.env.now, *counts.tolist(), float(soc_sum / f.size),
-                                     int(np.count_nonzero(ch.occupancy >= ch.posts)), queued))
+            self.rec.sample(time_s=self.env.now, cars_per_state=counts.tolist(),
+                            avg_soc=float(soc_sum / f.size),
+                            busy_chargers=int(np.count_nonzero(ch.occupancy >= ch.posts)),
+                            queued_cars=queued)
             if progress is not None:
                 progress(self.env.now)
             yield self.env.timeout(step_s)
@@ -462,3 +467,37 @@ class Simulation:
                 self.env.run(until=self._drained)
         finally:
             gc.set_threshold(*thresholds)
+
+    # -- what the run reports ---------------------------------------------------------------
+    def tables(self, trips: pd.DataFrame) -> dict[str, pd.DataFrame]:
+        """The run's records by table name: ``events``, ``legs``, ``charging_sessions``,
+        ``trips`` (``trips``, the table it ran, with each request's outcome), ``timeseries``,
+        ``chargers``, and ``d_trajectory`` when the selector keeps one (adaptive d)."""
+        d, rec, ch = self.demand, self.rec, self.chargers
+        _, requested_s = self.travel.estimate(d.pickup_lat, d.pickup_lon, d.dropoff_lat,
+                                              d.dropoff_lon)
+        if d.recorded_s is not None:
+            requested_s = np.where(np.isfinite(d.recorded_s), d.recorded_s, requested_s)
+        out = {"events": rec.event_table(), "legs": rec.leg_table(),
+               "charging_sessions": rec.session_table(),
+               "trips": rec.trip_table(trips, d.trip_mi, requested_s),
+               "timeseries": rec.sample_table(),
+               "chargers": pd.DataFrame({"lat": ch.lat, "lon": ch.lon, "posts": ch.posts})}
+        trajectory = getattr(self.policies.selector, "trajectory", None)
+        if trajectory is not None:
+            out["d_trajectory"] = pd.DataFrame(trajectory, columns=["time_s", "d"])
+        return out
+
+    def figures(self) -> dict:
+        """The simulation's own KPI entries: its counters, the simulated time, the fleet's
+        energy account, and adaptive d's largest d."""
+        f = self.fleet
+        out = {**self.counters, "sim_time_s": float(self.env.now),
+               "energy_initial_kwh": float(f.initial_kwh.sum()),
+               "energy_charged_kwh": float(f.charged_kwh.sum()),
+               "energy_consumed_kwh": float(f.consumed_kwh.sum()),
+               "energy_final_kwh": float(f.soc.sum() * f.battery_kwh)}
+        trajectory = getattr(self.policies.selector, "trajectory", None)
+        if trajectory is not None:
+            out["adaptive_d_max"] = int(max(d for _, d in trajectory))
+        return out

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from evsumo.errors import EvsumoError
@@ -18,35 +19,67 @@ from evsumo.output.atomic import write_text
 
 MANIFEST = "manifest.json"
 
-#: every file a run writes under a fixed name, with what it holds (the writer may write no other).
-RUN_FILES: dict[str, str] = {
-    "scenario.toml": "the resolved scenario",
-    "events.parquet": "one row per state change of a car, trip or charger",
-    "legs.parquet": "every driven leg",
-    "trips.parquet": "every request and its outcome",
-    "charging_sessions.parquet": "every charging session",
-    "timeseries.parquet": "cars per state, average SoC, busy chargers, queue over time",
-    "timeseries.csv": "the same time series as CSV",
-    "chargers.csv": "the charging stations",
-    "d_trajectory.csv": "adaptive_d's d over time",
-    "fleet_states.png": "the demand-curve stack plot",
-    "pickup_times.png": "the pickup-time histogram",
-    "chargers.png": "the charger map",
-    "sumo_log.txt": "SUMO's log (SUMO mode)",
-    "sumo_edgedata.xml": "SUMO's hourly edge data (SUMO mode)",
-    "sumo_speed_by_hour.csv": "fleet speeds by hour (SUMO mode)",
-    "sumo_tripinfo.xml": "sumo.outputs",
-    "sumo_fcd.xml": "sumo.outputs",
-    "sumo_summary.xml": "sumo.outputs",
-    "sumo_vehroutes.xml": "sumo.outputs",
-    "sumo_statistics.xml": "sumo.outputs",
-    "kpis.json": "the KPIs; written last, with \"partial\" and \"sim_time_s\"",
-}
+@dataclass(frozen=True)
+class RunFile:
+    """One file a run may write: its name, what it holds, the table it is read back as (None:
+    not a table), and when it is written."""
+
+    name: str
+    holds: str
+    table: str | None = None
+    when: str = "always"   # "always" | "plots" | "adaptive_d" | "sumo" | "sumo.outputs"
+
+
+#: every file a run writes under a fixed name (the writer may write no other), in the order the
+#: help names them; a table written twice is read back from its first file.
+FILES: tuple[RunFile, ...] = (
+    RunFile("scenario.toml", "the resolved scenario"),
+    RunFile("events.parquet", "one row per state change of a car, trip or charger", "events"),
+    RunFile("legs.parquet", "every driven leg", "legs"),
+    RunFile("trips.parquet", "every request and its outcome", "trips"),
+    RunFile("charging_sessions.parquet", "every charging session", "charging_sessions"),
+    RunFile("timeseries.parquet", "cars per state, average SoC, busy chargers, queue over time",
+            "timeseries"),
+    RunFile("timeseries.csv", "the same time series as CSV", "timeseries"),
+    RunFile("chargers.csv", "the charging stations", "chargers"),
+    RunFile("d_trajectory.csv", "adaptive_d's d over time", "d_trajectory", "adaptive_d"),
+    RunFile("fleet_states.png", "the demand-curve stack plot", when="plots"),
+    RunFile("pickup_times.png", "the pickup-time histogram", when="plots"),
+    RunFile("chargers.png", "the charger map", when="plots"),
+    RunFile("sumo_log.txt", "SUMO's log (SUMO mode)", when="sumo"),
+    RunFile("sumo_edgedata.xml", "SUMO's hourly edge data (SUMO mode)", when="sumo"),
+    RunFile("sumo_speed_by_hour.csv", "fleet speeds by hour (SUMO mode)", when="sumo"),
+    RunFile("sumo_tripinfo.xml", "sumo.outputs", when="sumo.outputs"),
+    RunFile("sumo_fcd.xml", "sumo.outputs", when="sumo.outputs"),
+    RunFile("sumo_summary.xml", "sumo.outputs", when="sumo.outputs"),
+    RunFile("sumo_vehroutes.xml", "sumo.outputs", when="sumo.outputs"),
+    RunFile("sumo_statistics.xml", "sumo.outputs", when="sumo.outputs"),
+    RunFile("kpis.json", "the KPIs; written last, with \"partial\" and \"sim_time_s\""),
+)
+
+#: file name -> what it holds
+RUN_FILES: dict[str, str] = {f.name: f.holds for f in FILES}
+#: the files every finished run has
+EVERY_RUN: tuple[str, ...] = tuple(f.name for f in FILES if f.when == "always")
+#: the plots (``output.plots``)
+PLOTS: tuple[str, ...] = tuple(f.name for f in FILES if f.when == "plots")
+#: the KPI file; its presence marks a finished run
+KPIS = "kpis.json"
+
+
+def table_files(table: str) -> tuple[str, ...]:
+    """The files a table is written to (``timeseries`` -> Parquet and CSV); () if none."""
+    return tuple(f.name for f in FILES if f.table == table)
+
+
+def tables() -> tuple[str, ...]:
+    """The names of the tables a run folder may hold, in manifest order."""
+    return tuple(dict.fromkeys(f.table for f in FILES if f.table))
 
 
 def help_text(width: int = 100) -> str:
     """One paragraph naming the files of a run folder, for ``evsumo run --help``."""
-    names = [n for n in RUN_FILES if not n.startswith("sumo_")]
+    names = [f.name for f in FILES if not f.when.startswith("sumo")]
     text = (f"Results go to a run folder (--out, or <output.dir>/<name>-<time>): "
             f"{', '.join(names)}, sumo_* files in SUMO mode, and {MANIFEST} listing the files "
             f"the run wrote (--overwrite removes only those).")

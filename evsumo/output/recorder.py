@@ -1,4 +1,8 @@
-"""Append-only records of a run: event log, driven legs, charge sessions, trip outcomes."""
+"""Append-only records of a run: event log, driven legs, charge sessions, trip outcomes.
+
+The simulation writes every record through a method whose arguments are the record's column
+names (``rec.leg(car=..., kind=...)``) and reads nothing back; the tables come out at the end.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,8 @@ from array import array
 
 import numpy as np
 import pandas as pd
+
+from evsumo.domain.states import TripState
 
 EVENT_COLUMNS = ["time_s", "kind", "state", "car", "trip", "charger", "soc", "lat", "lon"]
 LEG_COLUMNS = ["car", "trip", "charger", "leg", "start_s", "end_s", "distance_mi",
@@ -28,9 +34,9 @@ class Recorder:
         self._event_floats = array("d")     # time_s, soc, lat, lon
         self._event_ints = array("q")       # (kind, state) code, car, trip, charger
         self._event_codes: dict[tuple[str, str], int] = {}
-        self.legs: list[tuple] = []
-        self.sessions: list[tuple] = []
-        self.samples: list[tuple] = []
+        self._legs: list[tuple] = []
+        self._sessions: list[tuple] = []
+        self._samples: list[tuple] = []
         self.trip_state = np.full(n_trips, -1, np.int8)
         self.trip_car = np.full(n_trips, -1, np.int32)
         self.trip_reason = np.full(n_trips, "", object)
@@ -48,7 +54,25 @@ class Recorder:
         self._event_floats.extend((time_s, soc, lat, lon))
         self._event_ints.extend((code, car, trip, charger))
 
+    def leg(self, car: int, trip: int, charger: int, kind: str, start_s: float, end_s: float,
+            distance_mi: float, estimate_mi: float, estimate_s: float, outcome: str) -> None:
+        """One driven leg (``kind``: pickup, trip or to_charger) and how it ended."""
+        self._legs.append((car, trip, charger, kind, start_s, end_s, distance_mi, estimate_mi,
+                           estimate_s, outcome))
+
+    def session(self, car: int, charger: int, arrive_s: float, plug_s: float, end_s: float,
+                kwh: float, outcome: str) -> None:
+        """One visit to a station: arrival, plug-in (NaN if never plugged), end, energy."""
+        self._sessions.append((car, charger, arrive_s, plug_s, end_s, kwh, outcome))
+
+    def sample(self, time_s: float, cars_per_state: list[int], avg_soc: float,
+               busy_chargers: int, queued_cars: int) -> None:
+        """One row of the time series: cars per state (in state order), average SoC, stations
+        with every post taken, cars queued."""
+        self._samples.append((time_s, *cars_per_state, avg_soc, busy_chargers, queued_cars))
+
     def event_table(self) -> pd.DataFrame:
+        """The event log, one row per state change (:data:`EVENT_COLUMNS`)."""
         floats = np.frombuffer(self._event_floats, np.float64).reshape(-1, 4)
         ints = np.frombuffer(self._event_ints, np.int64).reshape(-1, 4)
         pairs = sorted(self._event_codes, key=self._event_codes.get)
@@ -65,15 +89,35 @@ class Recorder:
         return pd.DataFrame(columns, columns=EVENT_COLUMNS)
 
     def leg_table(self) -> pd.DataFrame:
-        df = pd.DataFrame.from_records(self.legs, columns=LEG_COLUMNS)
+        """Every driven leg (:data:`LEG_COLUMNS`; ``leg`` is the kind)."""
+        df = pd.DataFrame.from_records(self._legs, columns=LEG_COLUMNS)
         df["leg"] = df["leg"].astype("category")
         df["outcome"] = df["outcome"].astype("category")
         return df
 
     def session_table(self) -> pd.DataFrame:
-        df = pd.DataFrame.from_records(self.sessions, columns=SESSION_COLUMNS)
+        """Every charging session (:data:`SESSION_COLUMNS`)."""
+        df = pd.DataFrame.from_records(self._sessions, columns=SESSION_COLUMNS)
         df["outcome"] = df["outcome"].astype("category")
         return df
 
     def sample_table(self) -> pd.DataFrame:
-        return pd.DataFrame.from_records(self.samples, columns=SAMPLE_COLUMNS)
+        """The time series (:data:`SAMPLE_COLUMNS`)."""
+        return pd.DataFrame.from_records(self._samples, columns=SAMPLE_COLUMNS)
+
+    def trip_table(self, trips: pd.DataFrame, requested_mi: np.ndarray,
+                   requested_s: np.ndarray) -> pd.DataFrame:
+        """``trips`` (the table the run simulated) with each request's outcome, car, and the
+        times and miles it was served with and asked for."""
+        names = {int(s): s.name for s in TripState}
+        out = trips.copy()
+        out["state"] = self.trip_state
+        out["outcome"] = pd.Categorical([names.get(int(s), "NONE") for s in self.trip_state])
+        out["reason"] = self.trip_reason
+        out["car"] = self.trip_car
+        out["pickup_s"] = self.trip_pickup_s
+        out["drive_s"] = self.trip_drive_s
+        out["drive_mi"] = self.trip_drive_mi
+        out["requested_mi"] = requested_mi
+        out["requested_s"] = requested_s
+        return out

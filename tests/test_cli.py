@@ -17,9 +17,6 @@ from evsumo.scenario import load_scenario
 from evsumo.scenario.load import fields_table
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
-RUN_FILES = ["scenario.toml", "events.parquet", "legs.parquet", "trips.parquet",
-             "charging_sessions.parquet", "timeseries.parquet", "timeseries.csv", "kpis.json"]
-PLOTS = ["fleet_states.png", "pickup_times.png", "chargers.png"]
 
 
 def run_args(out: Path, *extra: str) -> list[str]:
@@ -32,7 +29,7 @@ def test_quick_run_writes_the_run_folder(tmp_path, capsys):
     out = tmp_path / "quick"
     assert main(run_args(out)) == 0
     stdout, _ = capsys.readouterr()
-    for name in RUN_FILES + PLOTS:
+    for name in manifest.EVERY_RUN + manifest.PLOTS:
         assert (out / name).is_file(), name
         assert (out / name).stat().st_size > 0, name
     # the manifest lists every file written, and each is a known run file (the help names them)
@@ -63,7 +60,7 @@ def test_flags_become_scenario_values_and_set_comes_last(tmp_path, capsys):
     assert (s.seed, s.fleet.size, s.chargers.count) == (3, 40, 4)
     assert (s.matching.policy, s.matching.d, s.charging.alpha) == ("closest_available", 2.0, 0.0)
     assert s.output.plots is False
-    assert not any((out / name).exists() for name in PLOTS)
+    assert not any((out / name).exists() for name in manifest.PLOTS)
     assert json.loads((out / "kpis.json").read_text())["fleet_size"] == 40
 
 

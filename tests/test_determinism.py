@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from evsumo.engine.run import build_run, run_scenario
+from evsumo.output import manifest
 from evsumo.scenario import load_scenario
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
@@ -18,7 +19,9 @@ SHORT = ["duration_h=2", "output.plots=false"]
 FRACTIONAL = ["matching.d=2.5"]
 ADAPTIVE = ["matching.policy='adaptive_d'", "matching.adaptive_window=40",
             "matching.available='idle_charging_waiting_driving'"]
-TABLES = ["events", "trips", "legs", "charging_sessions", "timeseries"]
+#: the tables every run writes as Parquet (from the run-file manifest)
+TABLES = [t for t in manifest.tables() if any(
+    f.endswith(".parquet") and f in manifest.EVERY_RUN for f in manifest.table_files(t))]
 
 
 def table_hash(df: pd.DataFrame) -> str:

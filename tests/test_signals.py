@@ -15,13 +15,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from evsumo.output import manifest
 from evsumo.output.atomic import PART_MARK
 from evsumo.output.manifest import MANIFEST
 from evsumo.output.run_folder import STAGING_MARK
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
-TABLES = ["events.parquet", "legs.parquet", "trips.parquet", "charging_sessions.parquet",
-          "timeseries.parquet"]
+#: the Parquet tables every run writes, from the run-file manifest
+TABLES = [name for name in manifest.EVERY_RUN if name.endswith(".parquet")]
 
 
 def _default_sigint() -> None:

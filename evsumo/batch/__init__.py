@@ -1,7 +1,25 @@
-"""Batch runs: scenario files and parameter grids run headless in parallel, resumable."""
+"""Batch runs: scenario files and parameter grids run headless in parallel, resumable.
+
+The package is callable: ``evsumo.batch(...)`` is :func:`evsumo.api.batch`.
+"""
+
+import sys
+from types import ModuleType
 
 from evsumo.batch.plan import RunSpec, plan_batch
 from evsumo.batch.runner import RunOutcome, run_batch
 from evsumo.batch.summary import write_summary
 
 __all__ = ["RunOutcome", "RunSpec", "plan_batch", "run_batch", "write_summary"]
+
+
+class _CallablePackage(ModuleType):
+    """This package, callable as :func:`evsumo.api.batch`."""
+
+    def __call__(self, *args, **kwargs):
+        from evsumo.api import batch
+
+        return batch(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallablePackage

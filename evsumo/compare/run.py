@@ -43,13 +43,30 @@ FLEET_FILE = "fleet.parquet"
 
 @dataclass(frozen=True)
 class CompareResult:
-    """Where the comparison is, both runs' KPIs and the tables by name."""
+    """Where the comparison is, both runs (each with its KPIs and tables) and the comparison
+    tables by name."""
 
     out_dir: Path
     sumo: RunResult
     teleport: RunResult
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
     notes: dict = field(default_factory=dict)
+
+    @property
+    def dir(self) -> Path:
+        """The comparison folder."""
+        return self.out_dir
+
+    @property
+    def kpis(self) -> dict[str, dict]:
+        """Both runs' KPIs: ``{"sumo": {...}, "teleport": {...}}``."""
+        return {"sumo": self.sumo.kpis, "teleport": self.teleport.kpis}
+
+    def table(self, name: str) -> pd.DataFrame:
+        """The comparison table ``name`` (one of :attr:`tables`)."""
+        if name not in self.tables:
+            raise EvsumoError(f"no comparison table {name!r} (one of {', '.join(self.tables)})")
+        return self.tables[name]
 
 
 def sumo_overrides(net: str | None) -> list[str]:

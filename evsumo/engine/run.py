@@ -25,10 +25,11 @@ from evsumo.engine import setup
 from evsumo.engine.simulation import Simulation
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import atomic_path
+from evsumo.output.manifest import read_table
 from evsumo.output.recorder import Recorder
 from evsumo.output.results import RunReport, write_results
 from evsumo.output.run_folder import StagedRun
-from evsumo.scenario.load import write_scenario
+from evsumo.scenario.load import load_scenario, write_scenario
 from evsumo.scenario.model import Scenario
 from evsumo.travel.base import TravelModel
 from evsumo.travel.factory import make_travel
@@ -36,13 +37,41 @@ from evsumo.travel.factory import make_travel
 
 @dataclass(frozen=True)
 class RunResult:
-    """Where a run's files are, its KPIs, and how long it took."""
+    """Where a run's files are, its KPIs, and how long it took; its tables on demand.
+
+    ``result.trips``, ``.legs``, ``.events``, ``.charging_sessions``, ``.timeseries`` and
+    ``.chargers`` read that table from the run folder (each time: keep the DataFrame);
+    :meth:`table` reads any table of the manifest by name.
+    """
 
     run_dir: Path
     kpis: dict
     wall_s: float
     #: the stations and cars it ran (:attr:`Run.inputs` without the trips: see trips.parquet)
     inputs: RunInputs | None = None
+
+    @property
+    def dir(self) -> Path:
+        """The run folder."""
+        return self.run_dir
+
+    def table(self, name: str) -> pd.DataFrame:
+        """The run's table ``name`` (see :func:`evsumo.output.manifest.tables`)."""
+        return read_table(self.run_dir, name)
+
+    @property
+    def scenario(self) -> Scenario:
+        """The resolved scenario the run ran (its ``scenario.toml``)."""
+        return load_scenario(self.run_dir / "scenario.toml")
+
+    trips = property(lambda self: self.table("trips"), doc="Every request and its outcome.")
+    legs = property(lambda self: self.table("legs"), doc="Every driven leg.")
+    events = property(lambda self: self.table("events"), doc="The event log.")
+    charging_sessions = property(lambda self: self.table("charging_sessions"),
+                                 doc="Every charging session.")
+    timeseries = property(lambda self: self.table("timeseries"),
+                          doc="Cars per state, average SoC and charger use over time.")
+    chargers = property(lambda self: self.table("chargers"), doc="The charging stations.")
 
 
 def run_folder(scenario: Scenario, out: str | Path | None, prefix: str = "") -> Path:

@@ -5,6 +5,9 @@ staging folder, SUMO's outputs included). ``--overwrite`` removes exactly those 
 manifest, so a file evsumo did not write (a user's ``notes.txt`` or ``sumo_notes.txt``) is never
 deleted. A folder written by an evsumo from before manifests holds run files but no manifest:
 it counts as a run, and ``--overwrite`` removes only the files of :data:`RUN_FILES` in it.
+
+:data:`FILES` is the one list of run files: the writer, ``--overwrite``, ``evsumo run --help``,
+the Python API's tables (:func:`read_table`) and the tests read it.
 """
 
 from __future__ import annotations
@@ -13,11 +16,16 @@ import json
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
+from typing import TYPE_CHECKING
 
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import write_text
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 MANIFEST = "manifest.json"
+
 
 @dataclass(frozen=True)
 class RunFile:
@@ -75,6 +83,20 @@ def table_files(table: str) -> tuple[str, ...]:
 def tables() -> tuple[str, ...]:
     """The names of the tables a run folder may hold, in manifest order."""
     return tuple(dict.fromkeys(f.table for f in FILES if f.table))
+
+
+def read_table(folder: Path, table: str) -> pd.DataFrame:
+    """Table ``table`` of the run folder ``folder``, read from the first of its files there."""
+    import pandas as pd  # not at import: the command line reads this module for its help
+
+    names = table_files(table)
+    if not names:
+        raise EvsumoError(f"no run table named {table!r} (tables: {', '.join(tables())})")
+    for name in names:
+        path = Path(folder) / name
+        if path.is_file():
+            return pd.read_csv(path) if name.endswith(".csv") else pd.read_parquet(path)
+    raise EvsumoError(f"{folder}: no {' or '.join(names)} (table {table!r} is not in this run)")
 
 
 def help_text(width: int = 100) -> str:

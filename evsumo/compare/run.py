@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -91,6 +92,8 @@ def write_inputs(sumo: RunResult, inputs: Path) -> pd.DataFrame:
     sumo_dir = sumo.run_dir
     make_dir(inputs)
     cars = sumo.inputs.cars
+    if cars is None:
+        raise EvsumoError(f"compare: the SUMO run in {sumo_dir} did not report its cars")
     with atomic_path(inputs / FLEET_FILE) as part:
         pd.DataFrame({"lat": cars.lat, "lon": cars.lon, "soc": cars.soc}).to_parquet(
             part, index=False)
@@ -103,7 +106,7 @@ def write_inputs(sumo: RunResult, inputs: Path) -> pd.DataFrame:
     return trips[keep]
 
 
-def run_compare(path: str | Path | None, overrides: list[str] = (), net: str | None = None,
+def run_compare(path: str | Path | None, overrides: Sequence[str] = (), net: str | None = None,
                 out: str | Path | None = None, progress: bool = False) -> CompareResult:
     """Run ``path`` (a scenario TOML; None = defaults) in both modes and write the report.
 
@@ -188,7 +191,8 @@ def same_inputs_check(tele_scn: Scenario, sumo: RunResult, teleport: RunResult,
     same_chargers = s_ch.shape == t_ch.shape and np.allclose(s_ch.to_numpy(float),
                                                              t_ch.to_numpy(float))
     a, b = sumo.inputs.cars, teleport.inputs.cars
-    same_cars = all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    same_cars = a is not None and b is not None and all(
+        np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     e_s, e_t = sumo.kpis.get("energy_initial_kwh"), teleport.kpis.get("energy_initial_kwh")
     same_soc = e_s is not None and e_t is not None and abs(e_s - e_t) < 1e-6 * max(1.0, e_s)
     checks = {"same_trips": bool(same_trips), "same_chargers": bool(same_chargers),

@@ -22,7 +22,7 @@ import simpy
 from evsumo.demand.sources import demand_label, load_demand
 from evsumo.domain.fleet import Chargers
 from evsumo.engine import setup
-from evsumo.engine.simulation import Simulation
+from evsumo.engine.simulation import Demand, Simulation
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import atomic_path
 from evsumo.output.manifest import read_table
@@ -33,6 +33,21 @@ from evsumo.scenario.load import load_scenario, write_scenario
 from evsumo.scenario.model import Scenario
 from evsumo.travel.base import TravelModel
 from evsumo.travel.factory import make_travel
+
+
+@dataclass(frozen=True)
+class RunInputs:
+    """What a run may be given instead of drawing it from the scenario (None: drawn).
+
+    ``trips``: the trip table (instead of ``demand``); ``stations``: charger sites and posts
+    (instead of ``chargers``); ``cars``: car positions and, optionally, initial SoC (instead of
+    ``fleet`` placement and the SoC draw; the fleet size is then their number). After a build,
+    :attr:`Run.inputs` holds all three as the run used them.
+    """
+
+    trips: pd.DataFrame | None = None
+    stations: setup.Stations | None = None
+    cars: setup.Cars | None = None
 
 
 @dataclass(frozen=True)
@@ -47,8 +62,9 @@ class RunResult:
     run_dir: Path
     kpis: dict
     wall_s: float
-    #: the stations and cars it ran (:attr:`Run.inputs` without the trips: see trips.parquet)
-    inputs: RunInputs | None = None
+    #: the stations and cars it ran (:attr:`Run.inputs` without the trips: see trips.parquet);
+    #: empty for a folder opened later
+    inputs: RunInputs = RunInputs()
 
     @property
     def dir(self) -> Path:
@@ -105,21 +121,6 @@ def _progress(scenario: Scenario, enabled: bool):
     return bar, update
 
 
-@dataclass(frozen=True)
-class RunInputs:
-    """What a run may be given instead of drawing it from the scenario (None: drawn).
-
-    ``trips``: the trip table (instead of ``demand``); ``stations``: charger sites and posts
-    (instead of ``chargers``); ``cars``: car positions and, optionally, initial SoC (instead of
-    ``fleet`` placement and the SoC draw; the fleet size is then their number). After a build,
-    :attr:`Run.inputs` holds all three as the run used them.
-    """
-
-    trips: pd.DataFrame | None = None
-    stations: setup.Stations | None = None
-    cars: setup.Cars | None = None
-
-
 class Run:
     """One run, built and not yet simulated: the simulation with its travel model, demand and
     random streams. Use it as a context manager: the travel model is closed exactly once, when
@@ -139,6 +140,11 @@ class Run:
         #: trips with recorded legs
         self.counters = counters
         self._closed = False
+
+    @property
+    def demand(self) -> Demand:
+        """The trip table as the engine's arrays (trip miles, reserves, recorded legs)."""
+        return self.sim.demand
 
     def __enter__(self) -> Run:
         return self

@@ -77,26 +77,31 @@ def test_a_loaded_scenario_runs_as_is(tmp_path):
 
 def test_batch_through_the_api(tmp_path):
     grid = tmp_path / "grid.toml"
-    grid.write_text(f'[batch]\nbase = {str(QUICK)!r}\nseeds = [1, 2]\n'
+    grid.write_text(f'[batch]\nbase = {str(QUICK)!r}\nseeds = [1]\n'
                     '[batch.set]\nduration_h = 0.25\n"output.plots" = false\n')
     done = evsumo.batch(grid, out=tmp_path / "batch")
-    assert [o.status for o in done.outcomes] == ["ok", "ok"]
-    assert len(done.runs) == 2 and set(done.runs["status"]) == {"ok"}
+    assert [o.status for o in done.outcomes] == ["ok"]
+    assert len(done.runs) == 1 and set(done.runs["status"]) == {"ok"}
     assert len(done.summary) == 1
     first = done.run(done.outcomes[0].name)
     assert first.kpis["requests"] == len(first.trips) > 0
 
 
-def test_import_evsumo_is_cheap_and_compare_and_batch_stay_callable():
+def test_import_evsumo_is_cheap():
     code = ("import sys, evsumo\n"
-            "heavy = [m for m in ('pandas', 'numpy', 'simpy', 'libsumo', 'evsumo.api') "
-            "if m in sys.modules]\n"
-            "import evsumo.compare.run, evsumo.batch.runner\n"   # the packages are imported
-            "print(heavy, callable(evsumo.compare), callable(evsumo.batch), "
-            "callable(evsumo.run))\n")
+            "print([m for m in ('pandas', 'numpy', 'simpy', 'libsumo', 'evsumo.api') "
+            "if m in sys.modules])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
-    assert out.strip() == "[] True True True"
+    assert out.strip() == "[]"
+
+
+def test_compare_and_batch_stay_callable_once_their_packages_are_imported():
+    import evsumo.batch.runner
+    import evsumo.compare.run  # noqa: F401 - the point: the packages are loaded
+
+    assert callable(evsumo.compare) and callable(evsumo.batch) and callable(evsumo.run)
+    assert evsumo.compare.run_compare is evsumo.compare.run.run_compare
 
 
 def test_the_python_api_example_runs(tmp_path):

@@ -5,7 +5,9 @@ The Python API (:mod:`evsumo.api`) is loaded on first use, so ``import evsumo`` 
 ``evsumo.batch`` (the last two are also the packages of those commands, made callable).
 """
 
-__version__ = "0.1.0"
+from evsumo.version import __version__
+
+__all__ = ["__version__"]
 
 _API = ("run", "load_scenario", "open_run")
 _CALLABLE_PACKAGES = ("compare", "batch")

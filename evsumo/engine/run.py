@@ -124,7 +124,8 @@ def _progress(scenario: Scenario, enabled: bool):
 class Run:
     """One run, built and not yet simulated: the simulation with its travel model, demand and
     random streams. Use it as a context manager: the travel model is closed exactly once, when
-    :meth:`close` is first called or the ``with`` block ends (SUMO writes its last files then).
+    :meth:`close` is first called or the ``with`` block ends (a travel model may write its last
+    files then).
     """
 
     def __init__(self, scenario: Scenario, sim: Simulation, travel: TravelModel,
@@ -216,16 +217,15 @@ def _simulation(scenario: Scenario, env: simpy.Environment, travel: TravelModel,
     if trips.empty:
         raise EvsumoError("demand: every trip has an end off the road network")
     if given.stations is None:
-        lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"])
+        lat, lon, posts = setup.charger_sites(scenario, trips, rng["chargers"], travel)
     else:
         lat, lon, posts = given.stations
     lat, lon = setup.snap_sites(lat, lon, travel, setup.site_label(scenario, "chargers"))
-    p = 1 if scenario.travel.distance == "manhattan" else 2
     chargers = Chargers(lat, lon, posts, lat_ref=float(np.mean(trips.pickup_lat)),
-                        minkowski_p=p)
+                        minkowski_p=travel.ranking_minkowski_p)
     if given.cars is None:
         size = setup.fleet_size(scenario, trips, travel)
-        placed = setup.car_positions(scenario, size, trips, rng["fleet"])
+        placed = setup.car_positions(scenario, size, trips, rng["fleet"], travel)
     else:
         placed = given.cars
     car_lat, car_lon = setup.snap_sites(placed.lat, placed.lon, travel,
@@ -294,7 +294,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
 
 
 def _stop(bar, run: Run) -> None:
-    """Close the progress bar and the run's travel model (SUMO writes its last files then)."""
+    """Close the progress bar and the run's travel model (which writes its last files then)."""
     try:
         if bar is not None:
             bar.close()

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import write_text
+from evsumo.travel.factory import travel_files
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -35,7 +36,7 @@ class RunFile:
     name: str
     holds: str
     table: str | None = None
-    when: str = "always"   # "always" | "plots" | "adaptive_d" | "sumo" | "sumo.outputs"
+    when: str = "always"   # "always" | "plots" | "adaptive_d" | "travel" (its model's)
 
 
 #: every file a run writes under a fixed name (the writer may write no other), in the order the
@@ -54,14 +55,8 @@ FILES: tuple[RunFile, ...] = (
     RunFile("fleet_states.png", "the demand-curve stack plot", when="plots"),
     RunFile("pickup_times.png", "the pickup-time histogram", when="plots"),
     RunFile("chargers.png", "the charger map", when="plots"),
-    RunFile("sumo_log.txt", "SUMO's log (SUMO mode)", when="sumo"),
-    RunFile("sumo_edgedata.xml", "SUMO's hourly edge data (SUMO mode)", when="sumo"),
-    RunFile("sumo_speed_by_hour.csv", "fleet speeds by hour (SUMO mode)", when="sumo"),
-    RunFile("sumo_tripinfo.xml", "sumo.outputs", when="sumo.outputs"),
-    RunFile("sumo_fcd.xml", "sumo.outputs", when="sumo.outputs"),
-    RunFile("sumo_summary.xml", "sumo.outputs", when="sumo.outputs"),
-    RunFile("sumo_vehroutes.xml", "sumo.outputs", when="sumo.outputs"),
-    RunFile("sumo_statistics.xml", "sumo.outputs", when="sumo.outputs"),
+    # the travel model's own, e.g. SUMO's log and outputs
+    *(RunFile(name, holds, when="travel") for name, holds in travel_files().items()),
     RunFile("kpis.json", "the KPIs; written last, with \"partial\" and \"sim_time_s\""),
 )
 
@@ -101,7 +96,7 @@ def read_table(folder: Path, table: str) -> pd.DataFrame:
 
 def help_text(width: int = 100) -> str:
     """One paragraph naming the files of a run folder, for ``evsumo run --help``."""
-    names = [f.name for f in FILES if not f.when.startswith("sumo")]
+    names = [f.name for f in FILES if f.when != "travel"]
     text = (f"Results go to a run folder (--out, or <output.dir>/<name>-<time>): "
             f"{', '.join(names)}, sumo_* files in SUMO mode, and {MANIFEST} listing the files "
             f"the run wrote (--overwrite removes only those).")
@@ -116,7 +111,7 @@ def files_in(folder: Path) -> list[str]:
 
 def write_manifest(folder: Path, files: list[str]) -> None:
     """Write ``folder/manifest.json`` listing ``files`` (relative paths)."""
-    from evsumo import __version__
+    from evsumo.version import __version__
 
     write_text(folder / MANIFEST, json.dumps({"evsumo": __version__, "files": sorted(files)},
                                              indent=2) + "\n")

@@ -22,7 +22,8 @@ SHORT = {"duration_h": 0.25, "output.plots": False}
 
 @pytest.fixture(scope="module")
 def result(tmp_path_factory):
-    return evsumo.run(QUICK, overrides=SHORT, out=tmp_path_factory.mktemp("api") / "run")
+    scenario = evsumo.load_scenario(QUICK, SHORT)
+    return evsumo.run(scenario, out=tmp_path_factory.mktemp("api") / "run")
 
 
 def test_run_returns_the_kpis_the_folder_and_the_tables(result):
@@ -67,12 +68,12 @@ def test_open_run_reads_a_finished_folder_and_refuses_others(result, tmp_path):
         evsumo.open_run(tmp_path)
 
 
-def test_a_loaded_scenario_runs_as_is(tmp_path):
-    scenario = evsumo.load_scenario(QUICK, {"duration_h": 0.25, "output.plots": False})
-    run = evsumo.run(scenario, out=tmp_path / "run")
-    assert run.kpis["requests"] == len(run.trips) and run.trips["request_time_s"].max() < 900
+def test_a_loaded_scenario_runs_as_is_and_takes_no_overrides(result, tmp_path):
+    # the module's run is of a loaded scenario (the example runs scenario files with overrides)
+    assert result.trips["request_time_s"].max() < 0.25 * 3600
     with pytest.raises(EvsumoError, match="loaded already"):
-        evsumo.run(scenario, overrides={"seed": 2}, out=tmp_path / "other")
+        evsumo.run(result.scenario, overrides={"seed": 2}, out=tmp_path / "other")
+    assert not (tmp_path / "other").exists()
 
 
 def test_batch_through_the_api(tmp_path):

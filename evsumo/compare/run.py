@@ -19,6 +19,7 @@ Order of work (folder ``out``):
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 import time
 from collections.abc import Sequence
@@ -40,6 +41,8 @@ from evsumo.scenario.model import Scenario
 
 #: the SUMO run's cars (lat, lon as placed, initial soc) for the teleport run, in ``inputs/``
 FLEET_FILE = "fleet.parquet"
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -124,10 +127,12 @@ def run_compare(path: str | Path | None, overrides: Sequence[str] = (), net: str
         raise EvsumoError(f"{out_dir} already holds runs; give a new --out folder")
     make_dir(out_dir)
 
+    logger.info("compare 1/3: the SUMO run, into %s", out_dir / "sumo")
     sumo = run_scenario(sumo_scn, out=out_dir / "sumo", progress=progress)
     write_inputs(sumo, out_dir / "inputs")
     size = int(sumo.kpis["fleet_size"])
     tele_scn = load_scenario(path, [*overrides, *teleport_overrides(out_dir / "inputs", size)])
+    logger.info("compare 2/3: the teleport run on the same inputs, into %s", out_dir / "teleport")
     teleport = run_scenario(tele_scn, out=out_dir / "teleport", progress=progress)
 
     notes = same_inputs_check(tele_scn, sumo, teleport, size)
@@ -136,6 +141,7 @@ def run_compare(path: str | Path | None, overrides: Sequence[str] = (), net: str
                  demand_source=sumo_scn.demand.source,
                  fleet_placement=sumo_scn.fleet.placement,
                  sumo_wall_s=sumo.wall_s, teleport_wall_s=teleport.wall_s)
+    logger.info("compare 3/3: tables and report")
     result_tables = build_tables(sumo, teleport, sumo_scn.start)
     for name, df in result_tables.items():
         if name == "leg_pairs":  # one row per leg: large, so Parquet

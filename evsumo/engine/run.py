@@ -7,6 +7,7 @@ Every entry point builds its run here: the command line and the Python API throu
 
 from __future__ import annotations
 
+import logging
 import re
 import sys
 import time
@@ -33,6 +34,8 @@ from evsumo.scenario.load import load_scenario, write_scenario
 from evsumo.scenario.model import Scenario
 from evsumo.travel.base import TravelModel
 from evsumo.travel.factory import make_travel
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -288,7 +291,7 @@ def run_scenario(scenario: Scenario, out: str | Path | None = None,
             _reraise(exc, staged, "results so far")
     run_dir = staged.commit()
     for line in run.travel.notes(run_dir):
-        print(line, file=sys.stderr)
+        logger.warning("%s", line)
     used = RunInputs(stations=run.inputs.stations, cars=run.inputs.cars)
     return RunResult(run_dir, kpis, time.perf_counter() - started, used)
 

@@ -18,6 +18,7 @@ from evsumo.output import plots
 from evsumo.output.atomic import atomic_path
 from evsumo.output.kpis import compute_kpis
 from evsumo.output.manifest import KPIS, RUN_FILES, table_files
+from evsumo.view.backdrop import backdrop_for, bounds_of
 
 
 @dataclass(frozen=True)
@@ -70,13 +71,16 @@ def write_results(run_dir: Path, report: RunReport, scenario, wall_s: float,
                  "events": int(len(tables["events"]))})
     if scenario.output.plots and len(samples) > 1:
         with target("fleet_states.png") as part:
-            plots.stack_plot(samples, trips, part, scenario.name)
+            plots.stack_plot(samples, trips, part, scenario)
         done = trips["state"].to_numpy() == TripState.COMPLETED
         with target("pickup_times.png") as part:
-            plots.pickup_histogram(trips["pickup_s"].to_numpy()[done] / 60.0, part)
+            plots.pickup_histogram(trips["pickup_s"].to_numpy()[done] / 60.0, part, scenario)
+        c_lat, c_lon = chargers["lat"].to_numpy(float), chargers["lon"].to_numpy(float)
+        lat = np.concatenate([trips["pickup_lat"].to_numpy(float), c_lat])
+        lon = np.concatenate([trips["pickup_lon"].to_numpy(float), c_lon])
+        backdrop = backdrop_for(scenario, bounds_of(lat, lon))
         with target("chargers.png") as part:
-            plots.charger_scatter(trips, chargers["lat"].to_numpy(), chargers["lon"].to_numpy(),
-                                  part)
+            plots.charger_scatter(trips, c_lat, c_lon, part, scenario, backdrop)
     with target(KPIS) as part:
         part.write_text(json.dumps(_plain(kpis), indent=2) + "\n")
     return kpis

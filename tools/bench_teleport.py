@@ -6,6 +6,7 @@ demand at 52.2 requests/min), power-of-10, charge idle all the time, interruptio
     python tools/bench_teleport.py            # 1, 2 and 3 days, each in a fresh process
     python tools/bench_teleport.py --days 3   # one run
     python tools/bench_teleport.py --days 3 --paper   # the same in paper mode (preset = "paper")
+    python tools/bench_teleport.py --days 1 --hashes  # also the event log's hashes (untimed)
 
 Paper mode (docs/model.md) matches cars driving to a charger too and sends more of them, so it
 makes about twice the events; synthetic demand has no recorded legs, so trip legs are modelled.
@@ -17,12 +18,17 @@ trips it adds; linear = the same seconds per trip every day.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import resource
 import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
+
+#: the tables whose hashes ``--hashes`` prints (as tests/test_determinism.py hashes them)
+LOG_TABLES = ("events", "legs", "trips")
 
 PAPER = [
     "fleet.size=2101", "chargers.count=270", "chargers.posts=4",
@@ -33,8 +39,17 @@ PAPER = [
 ]
 
 
-def one_run(days: float, plots: bool, paper_mode: bool = False) -> dict:
-    """Run the paper-scale scenario for ``days`` in this process and return figures."""
+def log_hashes(run_dir: Path) -> dict[str, str]:
+    """sha256 of each event-log table of a run folder, as tests/test_determinism.py hashes it."""
+    import pandas as pd
+
+    return {t: hashlib.sha256(pd.read_parquet(run_dir / f"{t}.parquet").to_csv(index=False)
+                              .encode()).hexdigest() for t in LOG_TABLES}
+
+
+def one_run(days: float, plots: bool, paper_mode: bool = False, hashes: bool = False) -> dict:
+    """Run the paper-scale scenario for ``days`` in this process and return figures (and the
+    event log's hashes, computed after the timed run, if ``hashes``)."""
     from evsumo.engine.run import run_scenario
     from evsumo.scenario import load_scenario
 
@@ -42,17 +57,19 @@ def one_run(days: float, plots: bool, paper_mode: bool = False) -> dict:
     scenario = load_scenario(None, PAPER + preset + [f"duration_h={24 * days}", "name='bench'",
                                                      f"output.plots={str(plots).lower()}"])
     with tempfile.TemporaryDirectory() as out:
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         result = run_scenario(scenario, out=out)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        digests = log_hashes(Path(out)) if hashes else None
     k = result.kpis
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return {"days": days, "paper_mode": paper_mode, "wall_s": round(wall, 2),
-            "sim_wall_s": round(k["wall_s"], 2),
+            "cpu_s": round(cpu, 2), "sim_wall_s": round(k["wall_s"], 2),
             "requests": k["requests"], "events": k["events"],
             "events_per_s": round(k["events"] / wall), "trips_per_s": round(k["requests"] / wall),
             "peak_rss_mb": round(peak_mb), "service_level": round(k["service_level"], 2),
-            "avg_pickup_min": round(k["avg_pickup_time_min"], 2)}
+            "avg_pickup_min": round(k["avg_pickup_time_min"], 2),
+            **({"hashes": digests} if hashes else {})}
 
 
 def main() -> None:
@@ -60,12 +77,14 @@ def main() -> None:
     parser.add_argument("--days", type=float, help="one run of this many days (in-process)")
     parser.add_argument("--plots", action="store_true", help="also write the PNG plots")
     parser.add_argument("--paper", action="store_true", help="paper mode (preset = 'paper')")
+    parser.add_argument("--hashes", action="store_true",
+                        help="also print the sha256 of the events, legs and trips tables")
     args = parser.parse_args()
     if args.days:
-        print(json.dumps(one_run(args.days, args.plots, args.paper)))
+        print(json.dumps(one_run(args.days, args.plots, args.paper, args.hashes)))
         return
     rows = []
-    flags = (["--plots"] if args.plots else []) + (["--paper"] if args.paper else [])
+    flags = [f"--{name}" for name in ("plots", "paper", "hashes") if getattr(args, name)]
     for days in (1, 2, 3):
         cmd = [sys.executable, __file__, "--days", str(days)] + flags
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout

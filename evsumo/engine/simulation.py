@@ -232,22 +232,23 @@ class Simulation:
                                 (d.pickup_lat[trip], d.pickup_lon[trip]))
         f.leg[car] = leg
         self.trips_in_progress += 1
-        self.env.process(self._run_trip(car, trip, leg))
+        # Callbacks on the legs' ``done`` events, not a SimPy process: the same steps at the
+        # same instants, without a process's start-up event and generator switches.
+        leg.done.callbacks.append(lambda event: self._at_pickup(car, trip, leg, event.value))
 
-    def _run_trip(self, car: int, trip: int, pickup):
-        yield from self._drive_passenger(car, trip, pickup)
+    def _trip_ended(self) -> None:
         self.trips_in_progress -= 1
         if self.trips_in_progress == 0 and self._drained is not None:
             self._drained.succeed()
 
-    def _drive_passenger(self, car: int, trip: int, pickup):
+    def _at_pickup(self, car: int, trip: int, pickup, result) -> None:
         f, d, rec = self.fleet, self.demand, self.rec
-        result = yield pickup.done
         self._arrive(car, pickup, result, trip)
         rec.trip_pickup_s[trip] = self.env.now - pickup.start_s
         if result.failed:
             self._trip_state(trip, TripState.FAILED, car, reason=f"pickup_{result.failed}")
             self._set_state(car, IDLE, trip)
+            self._trip_ended()
             return
         self._set_state(car, WITH_PASSENGER, trip)
         origin, dest = (f.lat[car], f.lon[car]), (d.dropoff_lat[trip], d.dropoff_lon[trip])
@@ -258,7 +259,10 @@ class Simulation:
         else:
             leg = self.travel.drive(car, "trip", origin, dest)
         f.leg[car] = leg
-        result = yield leg.done
+        leg.done.callbacks.append(lambda event: self._at_dropoff(car, trip, leg, event.value))
+
+    def _at_dropoff(self, car: int, trip: int, leg, result) -> None:
+        rec = self.rec
         self._arrive(car, leg, result, trip)
         rec.trip_drive_s[trip] = self.env.now - leg.start_s
         rec.trip_drive_mi[trip] = result.distance_mi
@@ -267,6 +271,7 @@ class Simulation:
         else:
             self._trip_state(trip, TripState.COMPLETED, car)
         self._set_state(car, IDLE, trip)
+        self._trip_ended()
 
     # -- charging policy --------------------------------------------------------------
     def send_cars_to_chargers(self) -> None:
@@ -281,14 +286,17 @@ class Simulation:
         else:
             cars = np.flatnonzero(f.state == IDLE)
         self._charging_stale, self._last_c_t = False, c_t
-        cars = cars[(f.soc[cars] <= c_t) & (f.soc[cars] < cfg.target_soc) & ~self._stranded[cars]]
+        soc = f.soc[cars]
+        keep = (soc <= c_t) & (soc < cfg.target_soc) & ~self._stranded[cars]
+        cars = cars[keep]
         self._to_place = set(cars.tolist())   # cars leave it as they are sent
         if cars.size == 0:
             return
-        cars = cars[np.argsort(f.soc[cars], kind="stable")]   # the emptiest batteries first
+        if cars.size > 1:
+            cars = cars[np.argsort(soc[keep], kind="stable")]   # the emptiest batteries first
         available = available_chargers(ch, cfg.alpha)
         per_car = cfg.alpha_check == "per_car"
-        while cars.size and available.any():
+        while cars.size and np.count_nonzero(available):   # count_nonzero: 3x cheaper than any
             # Choosing a station for more cars than there are free posts is mostly wasted work:
             # the rest are looked at again once these are placed.
             take = int(min(cars.size, (ch.posts - ch.occupancy)[available].sum() + 1)
@@ -301,7 +309,7 @@ class Simulation:
             miles, _ = self.travel.estimate(f.lat[batch], f.lon[batch], ch.lat[choice],
                                             ch.lon[choice])
             forced = miles * f.kwh_per_mi > f.soc[batch] * f.battery_kwh
-            if forced.any():
+            if np.count_nonzero(forced):
                 choice[forced] = self._nearest_reachable(batch[forced])
                 keep = choice >= 0
                 batch, choice, forced = batch[keep], choice[keep], forced[keep]

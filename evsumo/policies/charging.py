@@ -82,7 +82,7 @@ class ClosestAvailableCharger:
     def choose(self, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
                available: np.ndarray) -> np.ndarray:
         """Station index per car, or -1 when none is acceptable."""
-        if not available.any():
+        if not np.count_nonzero(available):
             return np.full(len(lat), -1)
         xy = to_local_xy_mi(lat, lon, chargers.lat_ref)
         if len(xy) * chargers.size <= 50_000:  # a few cars: a direct distance matrix is cheapest

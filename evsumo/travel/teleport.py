@@ -11,8 +11,10 @@ from evsumo.geo import DISTANCES, SCALAR_DISTANCES
 from evsumo.region import Region
 from evsumo.travel.base import Leg, LegResult, TravelModel
 
-#: rows of the per-car table of the latest leg (for :meth:`TeleportTravel.where_many`)
-_START, _LAT0, _LON0, _DLAT, _DLON, _MI, _S = range(7)
+#: rows of the per-car table of the latest leg (for :meth:`TeleportTravel.where_many`): the
+#: position and miles now are ``[lat0, lon0, 0] + share × [dlat, dlon, miles]``, in one operation
+_START, _LAT0, _LON0, _ZERO, _DLAT, _DLON, _MI, _S = range(8)
+_ROWS = 8
 
 
 class TeleportTravel(TravelModel):
@@ -33,7 +35,7 @@ class TeleportTravel(TravelModel):
         self.speed_mph = float(speed_mph)
         self._seconds_per_mi = 3600.0 / self.speed_mph
         self.env: simpy.Environment | None = None
-        self._latest = np.zeros((7, 0))    # per car (column): its latest leg, for where_many
+        self._latest = np.zeros((_ROWS, 0))    # per car (column): its latest leg, for where_many
 
     def start(self, env: simpy.Environment, run_dir=None) -> None:
         self.env = env
@@ -56,11 +58,14 @@ class TeleportTravel(TravelModel):
         done = self.env.timeout(seconds, value=result)
         n = self._latest.shape[1]
         if car >= n:
-            grown = np.zeros((7, max(2 * n, car + 1)))
+            grown = np.zeros((_ROWS, max(2 * n, car + 1)))
             grown[:, :n] = self._latest
             self._latest = grown
-        self._latest[:, car] = (self.env.now, origin[0], origin[1], dest[0] - origin[0],
-                                dest[1] - origin[1], miles, seconds)
+        # a leg of no duration has ended at once: a start of -inf makes its share inf / 0 = inf
+        # (no division-by-zero flag), which where_many caps at 1 like any finished leg
+        start, span = (self.env.now, seconds) if seconds > 0 else (-np.inf, 0.0)
+        self._latest[:, car] = (start, origin[0], origin[1], 0.0, dest[0] - origin[0],
+                                dest[1] - origin[1], miles, span)
         return Leg(car, kind, self.env.now, origin, dest, miles, seconds, done)
 
     def where(self, leg: Leg) -> LegResult:
@@ -72,12 +77,10 @@ class TeleportTravel(TravelModel):
 
     def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None]
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        t = self._latest[:, cars]
-        seconds = t[_S]
-        share = np.ones(len(cars))
-        np.divide(self.env.now - t[_START], seconds, out=share, where=seconds > 0)
-        np.minimum(share, 1.0, out=share)
-        return t[_LAT0] + share * t[_DLAT], t[_LON0] + share * t[_DLON], share * t[_MI]
+        t = self._latest.take(cars, axis=1)
+        share = np.minimum((self.env.now - t[_START]) / t[_S], 1.0)
+        lat, lon, miles = t[_LAT0:_ZERO + 1] + share * t[_DLAT:_MI + 1]
+        return lat, lon, miles
 
     def interrupt(self, leg: Leg) -> LegResult:
         # a timeout cannot be cancelled; the engine stops waiting for it, which is enough

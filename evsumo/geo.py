@@ -17,11 +17,12 @@ def haversine_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
     (under 2 mm on a mile), far below what the correction factor models.
     """
     half = np.pi / 360
-    s_lat = np.sin((np.subtract(lat1, lat0) * half).astype(np.float32))
-    s_lon = np.sin((np.subtract(lon1, lon0) * half).astype(np.float32))
-    cos_cos = (np.cos((np.multiply(lat0, 2 * half)).astype(np.float32))
-               * np.cos((np.multiply(lat1, 2 * half)).astype(np.float32)))
-    a = np.minimum(s_lat * s_lat + cos_cos * (s_lon * s_lon), np.float32(1.0))
+    f32 = np.float32   # dtype=f32: the ufunc casts its float64 input, as astype would, in one call
+    s_lat = np.sin(np.subtract(lat1, lat0) * half, dtype=f32)
+    s_lon = np.sin(np.subtract(lon1, lon0) * half, dtype=f32)
+    cos_cos = np.cos(np.multiply(lat0, 2 * half), dtype=f32) * np.cos(np.multiply(lat1, 2 * half),
+                                                                    dtype=f32)
+    a = np.minimum(s_lat * s_lat + cos_cos * (s_lon * s_lon), f32(1.0))
     return np.arcsin(np.sqrt(a)).astype(np.float64) * (2 * EARTH_RADIUS_MI)
 
 

@@ -40,7 +40,7 @@ def _highest_soc_feasible(cand: Candidates, idx: np.ndarray) -> int:
     ok = idx[cand.feasible[idx]]
     if ok.size == 0:
         return -1
-    return int(ok[np.argmax(cand.soc[ok])])
+    return int(ok[cand.soc[ok].argmax()])
 
 
 @SELECTORS.register("closest")

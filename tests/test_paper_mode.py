@@ -129,12 +129,14 @@ def test_teleport_where_many_is_where_for_each_car():
     legs = [travel.drive(c, "to_charger", (LAT0 + 0.01 * c, LON0), (LAT0, LON0 + 0.02))
             for c in range(4)]
     legs.append(travel.drive(4, "to_charger", (LAT0, LON0), (LAT0, LON0)))   # zero length
-    env.run(until=100.0)
     cars = np.array([4, 0, 2])
-    fast = travel.where_many(cars, legs)
-    slow = TravelModel.where_many(travel, cars, legs)
-    for a, b in zip(fast, slow, strict=True):
-        np.testing.assert_array_equal(a, b)
+    for until in (0.0, 100.0, 1e5):      # at the start (zero length: 0 / 0), mid-leg, arrived
+        if until:
+            env.run(until=until)
+        fast = travel.where_many(cars, legs)
+        slow = TravelModel.where_many(travel, cars, legs)
+        for a, b in zip(fast, slow, strict=True):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_a_paper_scenario_written_to_the_run_folder_loads_back_equal(tmp_path):

@@ -9,17 +9,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from evsumo.errors import EvsumoError
-from evsumo.network.build import grid_network
-from evsumo.network.traffic import (
+from evsumo.calibration.traffic import (
     ProbeResult,
     calibrate_traffic,
     factor_for_speed,
     fit_curve,
-    load_profile,
     parse_hours,
     probe_speed,
 )
+from evsumo.errors import EvsumoError
+from evsumo.network.build import file_sha256, grid_network
+from evsumo.network.traffic import load_profile
 from evsumo.travel.sumo_background import BackgroundTraffic
 from evsumo.travel.sumo_speed import SPEED_FACTOR_RANGE
 
@@ -119,8 +119,6 @@ def test_calibrate_on_grid(tmp_path, data_dir, grid):
 
 
 def test_profile_file_format(tmp_path):
-    from evsumo.network.traffic import file_sha256
-
     net = tmp_path / "n" / "n.net.xml"
     net.parent.mkdir()
     net.write_text("<net/>")
@@ -135,20 +133,22 @@ def test_profile_file_format(tmp_path):
 
 def _tripinfo_factors(run_dir: Path) -> dict[str, list[float]]:
     """Speed factors SUMO's tripinfo records, of fleet (``f...``) and background (``bg...``)."""
+    import gzip
     import xml.etree.ElementTree as ET
 
     out: dict[str, list[float]] = {"fleet": [], "background": []}
-    for t in ET.parse(run_dir / "sumo_tripinfo.xml").getroot().iter("tripinfo"):
+    with gzip.open(run_dir / "sumo_tripinfo.xml.gz") as fh:
+        root = ET.parse(fh).getroot()
+    for t in root.iter("tripinfo"):
         kind = "background" if t.get("id").startswith("bg") else "fleet"
         out[kind].append(float(t.get("speedFactor")))
     return out
 
 
-def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
+def test_run_uses_profile_beside_network(tmp_path, monkeypatch, caplog):
     import gzip
 
     from evsumo.engine.run import run_scenario
-    from evsumo.network.traffic import file_sha256
     from evsumo.scenario import load_scenario
 
     root = tmp_path / "networks"
@@ -166,8 +166,9 @@ def test_run_uses_profile_beside_network(tmp_path, monkeypatch, capsys):
             "duration_h=0.25", "fleet.size=5", "chargers.count=2", "demand.rate_per_min=1.0",
             "demand.bounds=[40.7505, 40.7580, -73.9895, -73.9800]", "output.plots=false",
             "sumo.outputs=['tripinfo']"]
-    kpis = run_scenario(load_scenario(None, base), out=tmp_path / "run", progress=False).kpis
-    note = capsys.readouterr().out
+    with caplog.at_level("INFO", logger="evsumo"):   # the note is logged at info level
+        kpis = run_scenario(load_scenario(None, base), out=tmp_path / "run", progress=False).kpis
+    note = caplog.text
     assert "traffic from" in note and "speed factor 0.50-1.00" in note
     assert "background 0-3,600 veh/h" in note
     assert kpis["traffic_profile"].startswith(str(net.parent / "traffic.toml (per local hour"))

@@ -73,8 +73,10 @@ class Recorder:
 
     def event_table(self) -> pd.DataFrame:
         """The event log, one row per state change (:data:`EVENT_COLUMNS`)."""
-        floats = np.frombuffer(self._event_floats, np.float64).reshape(-1, 4)
-        ints = np.frombuffer(self._event_ints, np.int64).reshape(-1, 4)
+        # Ctrl-C between event()'s two extends leaves one half-written row: drop it.
+        rows = min(len(self._event_floats), len(self._event_ints)) // 4
+        floats = np.frombuffer(self._event_floats, np.float64)[:4 * rows].reshape(-1, 4)
+        ints = np.frombuffer(self._event_ints, np.int64)[:4 * rows].reshape(-1, 4)
         pairs = sorted(self._event_codes, key=self._event_codes.get)
         codes = ints[:, 0]
         columns = {"time_s": floats[:, 0].copy()}

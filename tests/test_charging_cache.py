@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tiny_sim import LAT0, LON0, tiny_sim
+from placed import LAT0, LON0, placed_sim
 
 from evsumo.domain.states import CarState
 from evsumo.engine.simulation import Simulation
@@ -101,13 +101,13 @@ def small_fleets(draw) -> dict:
             "posts": draw(st.integers(1, 3))}
 
 
-def run(case: dict, naive: bool) -> tuple[pd.DataFrame, list, list]:
-    sim = tiny_sim(case["cars"], case["stations"], case["trips"], case["overrides"],
-                   posts=case["posts"])
+def run(case: dict, naive: bool) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    sim = placed_sim(case["cars"], case["stations"], case["trips"], case["overrides"],
+                     posts=case["posts"])
     if naive:
         sim.send_cars_to_chargers = lambda: naive_send_cars_to_chargers(sim)
     sim.run(HORIZON_S, 600.0)
-    return sim.rec.event_table(), sim.rec.legs, sim.rec.sessions
+    return sim.rec.event_table(), sim.rec.leg_table(), sim.rec.session_table()
 
 
 @settings(max_examples=50, deadline=None, derandomize=True, database=None)
@@ -116,4 +116,5 @@ def test_cached_charging_makes_the_choices_of_the_naive_reference(case):
     events, legs, sessions = run(case, naive=False)
     ref_events, ref_legs, ref_sessions = run(case, naive=True)
     pd.testing.assert_frame_equal(events, ref_events)
-    assert legs == ref_legs and sessions == ref_sessions
+    pd.testing.assert_frame_equal(legs, ref_legs)
+    pd.testing.assert_frame_equal(sessions, ref_sessions)

@@ -2,8 +2,9 @@
 
 Each configuration is run once per module through the public run path (``run_scenario`` into a
 temporary folder): scenarios/quick.toml in teleport mode, and a smaller version of it in SUMO
-mode on the session's grid network. Every check reads the written tables, so these also test
-what a user gets on disk.
+mode on the session's grid network. Every check but the last reads the written tables, so these
+also test what a user gets on disk; the last checks the simulation's own final state (built by
+``build_run``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import pandas as pd
 import pytest
 
 from evsumo.domain.states import LEGAL_CAR_TRANSITIONS, CarState
-from evsumo.engine.run import run_scenario
+from evsumo.engine.run import build_run, run_scenario
 from evsumo.scenario import load_scenario
 
 QUICK = Path(__file__).resolve().parents[1] / "scenarios" / "quick.toml"
@@ -275,3 +276,23 @@ def test_energy_balance_per_car_from_the_files(run):
     driven = run.legs.groupby("car")["distance_mi"].sum().reindex(first.index, fill_value=0.0)
     error = first + charged - driven * kwh_per_mi - last
     assert np.abs(error).max() < 1e-6
+
+
+@pytest.mark.parametrize("name", ["power_of_d-always-interrupt",
+                                  "adaptive-driving_available-alpha0", "nearly_empty_batteries"])
+def test_energy_balance_per_car_on_the_simulation(name):
+    with build_run(load_scenario(QUICK, CONFIGS[name][1])) as run:
+        run.simulate()
+    sim = run.sim
+    f = sim.fleet
+    final = f.soc * f.battery_kwh
+    assert np.abs(f.initial_kwh + f.charged_kwh - f.consumed_kwh - final).max() < 1e-6
+    assert (f.soc >= 0).all() and (f.soc <= 1).all()
+    assert (sim.chargers.occupancy <= sim.chargers.posts).all()
+    assert (sim.chargers.occupancy == np.bincount(
+        f.charger[f.state == CarState.CHARGING], minlength=sim.chargers.size)).all()
+    assert (sim.chargers.driving_to == np.bincount(
+        f.charger[f.state == CarState.DRIVING_TO_CHARGER], minlength=sim.chargers.size)).all()
+    queued = sorted(c for q in sim.chargers.queue for c in q)
+    assert queued == np.flatnonzero(f.state == CarState.WAITING_FOR_CHARGER).tolist()
+    assert sim.trips_in_progress == 0

@@ -15,6 +15,7 @@ import gc
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 import simpy
 
 from evsumo.domain.fleet import Chargers, Fleet
@@ -100,22 +101,22 @@ class Simulation:
             self._to_place.add(car)
         else:
             self._to_place.discard(car)
-        self.rec.event(self.env.now, "car", STATE_NAMES[state], car, trip, charger,
-                       f.soc[car], f.lat[car], f.lon[car])
+        self.rec.event(time_s=self.env.now, kind="car", state=STATE_NAMES[state], car=car,
+                       trip=trip, charger=charger, soc=f.soc[car], lat=f.lat[car], lon=f.lon[car])
 
     def _trip_state(self, trip: int, state: TripState, car: int = -1, reason: str = "") -> None:
         self.rec.trip_state[trip] = state
         if reason:
             self.rec.trip_reason[trip] = reason
         d = self.demand
-        self.rec.event(self.env.now, "trip", TRIP_STATE_NAMES[state], car, trip, -1, np.nan,
-                       d.pickup_lat[trip], d.pickup_lon[trip])
+        self.rec.event(time_s=self.env.now, kind="trip", state=TRIP_STATE_NAMES[state], car=car,
+                       trip=trip, lat=d.pickup_lat[trip], lon=d.pickup_lon[trip])
 
     def _charger_event(self, charger: int) -> None:
         c = self.chargers
         state = (ChargerState.BUSY if c.busy(charger) else ChargerState.AVAILABLE).name
-        self.rec.event(self.env.now, "charger", state, -1, -1, charger,
-                       np.nan, c.lat[charger], c.lon[charger])
+        self.rec.event(time_s=self.env.now, kind="charger", state=state, charger=charger,
+                       lat=c.lat[charger], lon=c.lon[charger])
 
     def _consume(self, car: int, miles: float) -> None:
         f = self.fleet
@@ -139,8 +140,9 @@ class Simulation:
             self.counters["failed_legs"] += 1
             by_reason = f"failed_legs_{result.failed}"
             self.counters[by_reason] = self.counters.get(by_reason, 0) + 1
-        self.rec.legs.append((car, trip, charger, leg.kind, leg.start_s, self.env.now,
-                              result.distance_mi, leg.estimate_mi, leg.estimate_s, outcome))
+        self.rec.leg(car=car, trip=trip, charger=charger, kind=leg.kind, start_s=leg.start_s,
+                     end_s=self.env.now, distance_mi=result.distance_mi,
+                     estimate_mi=leg.estimate_mi, estimate_s=leg.estimate_s, outcome=outcome)
 
     # -- arrivals ---------------------------------------------------------------------
     def arrivals(self):
@@ -229,22 +231,23 @@ class Simulation:
                                 (d.pickup_lat[trip], d.pickup_lon[trip]))
         f.leg[car] = leg
         self.trips_in_progress += 1
-        self.env.process(self._run_trip(car, trip, leg))
+        # Callbacks on the legs' ``done`` events, not a SimPy process: the same steps at the
+        # same instants, without a process's start-up event and generator switches.
+        leg.done.callbacks.append(lambda event: self._at_pickup(car, trip, leg, event.value))
 
-    def _run_trip(self, car: int, trip: int, pickup):
-        yield from self._drive_passenger(car, trip, pickup)
+    def _trip_ended(self) -> None:
         self.trips_in_progress -= 1
         if self.trips_in_progress == 0 and self._drained is not None:
             self._drained.succeed()
 
-    def _drive_passenger(self, car: int, trip: int, pickup):
+    def _at_pickup(self, car: int, trip: int, pickup, result) -> None:
         f, d, rec = self.fleet, self.demand, self.rec
-        result = yield pickup.done
         self._arrive(car, pickup, result, trip)
         rec.trip_pickup_s[trip] = self.env.now - pickup.start_s
         if result.failed:
             self._trip_state(trip, TripState.FAILED, car, reason=f"pickup_{result.failed}")
             self._set_state(car, IDLE, trip)
+            self._trip_ended()
             return
         self._set_state(car, WITH_PASSENGER, trip)
         origin, dest = (f.lat[car], f.lon[car]), (d.dropoff_lat[trip], d.dropoff_lon[trip])
@@ -255,7 +258,10 @@ class Simulation:
         else:
             leg = self.travel.drive(car, "trip", origin, dest)
         f.leg[car] = leg
-        result = yield leg.done
+        leg.done.callbacks.append(lambda event: self._at_dropoff(car, trip, leg, event.value))
+
+    def _at_dropoff(self, car: int, trip: int, leg, result) -> None:
+        rec = self.rec
         self._arrive(car, leg, result, trip)
         rec.trip_drive_s[trip] = self.env.now - leg.start_s
         rec.trip_drive_mi[trip] = result.distance_mi
@@ -264,6 +270,7 @@ class Simulation:
         else:
             self._trip_state(trip, TripState.COMPLETED, car)
         self._set_state(car, IDLE, trip)
+        self._trip_ended()
 
     # -- charging policy --------------------------------------------------------------
     def send_cars_to_chargers(self) -> None:
@@ -278,14 +285,17 @@ class Simulation:
         else:
             cars = np.flatnonzero(f.state == IDLE)
         self._charging_stale, self._last_c_t = False, c_t
-        cars = cars[(f.soc[cars] <= c_t) & (f.soc[cars] < cfg.target_soc) & ~self._stranded[cars]]
+        soc = f.soc[cars]
+        keep = (soc <= c_t) & (soc < cfg.target_soc) & ~self._stranded[cars]
+        cars = cars[keep]
         self._to_place = set(cars.tolist())   # cars leave it as they are sent
         if cars.size == 0:
             return
-        cars = cars[np.argsort(f.soc[cars], kind="stable")]   # the emptiest batteries first
+        if cars.size > 1:
+            cars = cars[np.argsort(soc[keep], kind="stable")]   # the emptiest batteries first
         available = available_chargers(ch, cfg.alpha)
         per_car = cfg.alpha_check == "per_car"
-        while cars.size and available.any():
+        while cars.size and np.count_nonzero(available):   # count_nonzero: 3x cheaper than any
             # Choosing a station for more cars than there are free posts is mostly wasted work:
             # the rest are looked at again once these are placed.
             take = int(min(cars.size, (ch.posts - ch.occupancy)[available].sum() + 1)
@@ -298,7 +308,7 @@ class Simulation:
             miles, _ = self.travel.estimate(f.lat[batch], f.lon[batch], ch.lat[choice],
                                             ch.lon[choice])
             forced = miles * f.kwh_per_mi > f.soc[batch] * f.battery_kwh
-            if forced.any():
+            if np.count_nonzero(forced):
                 choice[forced] = self._nearest_reachable(batch[forced])
                 keep = choice >= 0
                 batch, choice, forced = batch[keep], choice[keep], forced[keep]
@@ -390,8 +400,9 @@ class Simulation:
         f.soc[car] = min(1.0, f.soc[car] + kwh / f.battery_kwh)
         ch.occupancy[charger] -= 1
         self._charging_stale = True
-        self.rec.sessions.append((car, charger, f.queued_s[car], f.charge_start_s[car],
-                                  self.env.now, kwh, outcome))
+        self.rec.session(car=car, charger=charger, arrive_s=f.queued_s[car],
+                         plug_s=f.charge_start_s[car], end_s=self.env.now, kwh=kwh,
+                         outcome=outcome)
         f.charger[car] = -1
         f.charge_start_s[car] = np.nan
         f.process[car] = None
@@ -413,8 +424,8 @@ class Simulation:
             f.charger[car] = -1
         elif state == WAITING:
             ch.queue[charger].remove(car)
-            self.rec.sessions.append((car, charger, f.queued_s[car], np.nan, self.env.now,
-                                      0.0, "left_queue"))
+            self.rec.session(car=car, charger=charger, arrive_s=f.queued_s[car], plug_s=np.nan,
+                             end_s=self.env.now, kwh=0.0, outcome="left_queue")
             f.charger[car] = -1
         elif state == CHARGING:
             # No simpy Interrupt (an extra event and a thrown exception, ~10 us): the charge's
@@ -422,8 +433,8 @@ class Simulation:
             kwh = min(f.charge_kw * (self.env.now - f.charge_start_s[car]) / 3600.0,
                       (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh)
             self._end_charge(car, charger, max(float(kwh), 0.0), "interrupted")
-        self.rec.event(self.env.now, "interrupt", STATE_NAMES[state], car, -1, charger,
-                       f.soc[car], f.lat[car], f.lon[car])
+        self.rec.event(time_s=self.env.now, kind="interrupt", state=STATE_NAMES[state], car=car,
+                       charger=charger, soc=f.soc[car], lat=f.lat[car], lon=f.lon[car])
         self._set_state(car, IDLE, charger=charger)
         if state == CHARGING:
             self.serve_queue(charger)
@@ -438,8 +449,10 @@ class Simulation:
             queued = sum(len(q) for q in ch.queue)
             plugged = np.flatnonzero(f.state == CHARGING)
             soc_sum = f.soc.sum() + self._charged_kwh(plugged).sum() / f.battery_kwh
-            self.rec.samples.append((self.env.now, *counts.tolist(), float(soc_sum / f.size),
-                                     int(np.count_nonzero(ch.occupancy >= ch.posts)), queued))
+            self.rec.sample(time_s=self.env.now, cars_per_state=counts.tolist(),
+                            avg_soc=float(soc_sum / f.size),
+                            busy_chargers=int(np.count_nonzero(ch.occupancy >= ch.posts)),
+                            queued_cars=queued)
             if progress is not None:
                 progress(self.env.now)
             yield self.env.timeout(step_s)
@@ -459,3 +472,37 @@ class Simulation:
                 self.env.run(until=self._drained)
         finally:
             gc.set_threshold(*thresholds)
+
+    # -- what the run reports ---------------------------------------------------------------
+    def tables(self, trips: pd.DataFrame) -> dict[str, pd.DataFrame]:
+        """The run's records by table name: ``events``, ``legs``, ``charging_sessions``,
+        ``trips`` (``trips``, the table it ran, with each request's outcome), ``timeseries``,
+        ``chargers``, and ``d_trajectory`` when the selector keeps one (adaptive d)."""
+        d, rec, ch = self.demand, self.rec, self.chargers
+        _, requested_s = self.travel.estimate(d.pickup_lat, d.pickup_lon, d.dropoff_lat,
+                                              d.dropoff_lon)
+        if d.recorded_s is not None:
+            requested_s = np.where(np.isfinite(d.recorded_s), d.recorded_s, requested_s)
+        out = {"events": rec.event_table(), "legs": rec.leg_table(),
+               "charging_sessions": rec.session_table(),
+               "trips": rec.trip_table(trips, d.trip_mi, requested_s),
+               "timeseries": rec.sample_table(),
+               "chargers": pd.DataFrame({"lat": ch.lat, "lon": ch.lon, "posts": ch.posts})}
+        trajectory = self.policies.selector.trajectory
+        if trajectory is not None:
+            out["d_trajectory"] = pd.DataFrame(trajectory, columns=["time_s", "d"])
+        return out
+
+    def figures(self) -> dict:
+        """The simulation's own KPI entries: its counters, the simulated time, the fleet's
+        energy account, and adaptive d's largest d."""
+        f = self.fleet
+        out = {**self.counters, "sim_time_s": float(self.env.now),
+               "energy_initial_kwh": float(f.initial_kwh.sum()),
+               "energy_charged_kwh": float(f.charged_kwh.sum()),
+               "energy_consumed_kwh": float(f.consumed_kwh.sum()),
+               "energy_final_kwh": float(f.soc.sum() * f.battery_kwh)}
+        trajectory = self.policies.selector.trajectory
+        if trajectory is not None:
+            out["adaptive_d_max"] = int(max(d for _, d in trajectory))
+        return out

@@ -5,42 +5,98 @@ staging folder, SUMO's outputs included). ``--overwrite`` removes exactly those 
 manifest, so a file evsumo did not write (a user's ``notes.txt`` or ``sumo_notes.txt``) is never
 deleted. A folder written by an evsumo from before manifests holds run files but no manifest:
 it counts as a run, and ``--overwrite`` removes only the files of :data:`RUN_FILES` in it.
+
+:data:`FILES` is the one list of run files: the writer, ``--overwrite``, ``evsumo run --help``,
+the Python API's tables (:func:`read_table`) and the tests read it.
 """
 
 from __future__ import annotations
 
 import json
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
+from typing import TYPE_CHECKING
 
 from evsumo.errors import EvsumoError
 from evsumo.output.atomic import write_text
 from evsumo.travel.factory import travel_files
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 MANIFEST = "manifest.json"
 
-#: every file a run writes under a fixed name, with what it holds (the writer may write no other).
-RUN_FILES: dict[str, str] = {
-    "scenario.toml": "the resolved scenario",
-    "events.parquet": "one row per state change of a car, trip or charger",
-    "legs.parquet": "every driven leg",
-    "trips.parquet": "every request and its outcome",
-    "charging_sessions.parquet": "every charging session",
-    "timeseries.parquet": "cars per state, average SoC, busy chargers, queue over time",
-    "timeseries.csv": "the same time series as CSV",
-    "chargers.csv": "the charging stations",
-    "d_trajectory.csv": "adaptive_d's d over time",
-    "fleet_states.png": "the demand-curve stack plot",
-    "pickup_times.png": "the pickup-time histogram",
-    "chargers.png": "the charger map",
-    **travel_files(),  # the travel model's own, e.g. SUMO's log and outputs
-    "kpis.json": "the KPIs; written last, with \"partial\" and \"sim_time_s\"",
-}
+
+@dataclass(frozen=True)
+class RunFile:
+    """One file a run may write: its name, what it holds, the table it is read back as (None:
+    not a table), and when it is written."""
+
+    name: str
+    holds: str
+    table: str | None = None
+    when: str = "always"   # "always" | "plots" | "adaptive_d" | "travel" (its model's)
+
+
+#: every file a run writes under a fixed name (the writer may write no other), in the order the
+#: help names them; a table written twice is read back from its first file.
+FILES: tuple[RunFile, ...] = (
+    RunFile("scenario.toml", "the resolved scenario"),
+    RunFile("events.parquet", "one row per state change of a car, trip or charger", "events"),
+    RunFile("legs.parquet", "every driven leg", "legs"),
+    RunFile("trips.parquet", "every request and its outcome", "trips"),
+    RunFile("charging_sessions.parquet", "every charging session", "charging_sessions"),
+    RunFile("timeseries.parquet", "cars per state, average SoC, busy chargers, queue over time",
+            "timeseries"),
+    RunFile("timeseries.csv", "the same time series as CSV", "timeseries"),
+    RunFile("chargers.csv", "the charging stations", "chargers"),
+    RunFile("d_trajectory.csv", "adaptive_d's d over time", "d_trajectory", "adaptive_d"),
+    RunFile("fleet_states.png", "the demand-curve stack plot", when="plots"),
+    RunFile("pickup_times.png", "the pickup-time histogram", when="plots"),
+    RunFile("chargers.png", "the charger map", when="plots"),
+    # the travel model's own, e.g. SUMO's log and outputs
+    *(RunFile(name, holds, when="travel") for name, holds in travel_files().items()),
+    RunFile("kpis.json", "the KPIs; written last, with \"partial\" and \"sim_time_s\""),
+)
+
+#: file name -> what it holds
+RUN_FILES: dict[str, str] = {f.name: f.holds for f in FILES}
+#: the files every finished run has
+EVERY_RUN: tuple[str, ...] = tuple(f.name for f in FILES if f.when == "always")
+#: the plots (``output.plots``)
+PLOTS: tuple[str, ...] = tuple(f.name for f in FILES if f.when == "plots")
+#: the KPI file; its presence marks a finished run
+KPIS = "kpis.json"
+
+
+def table_files(table: str) -> tuple[str, ...]:
+    """The files a table is written to (``timeseries`` -> Parquet and CSV); () if none."""
+    return tuple(f.name for f in FILES if f.table == table)
+
+
+def tables() -> tuple[str, ...]:
+    """The names of the tables a run folder may hold, in manifest order."""
+    return tuple(dict.fromkeys(f.table for f in FILES if f.table))
+
+
+def read_table(folder: Path, table: str) -> pd.DataFrame:
+    """Table ``table`` of the run folder ``folder``, read from the first of its files there."""
+    import pandas as pd  # not at import: the command line reads this module for its help
+
+    names = table_files(table)
+    if not names:
+        raise EvsumoError(f"no run table named {table!r} (tables: {', '.join(tables())})")
+    for name in names:
+        path = Path(folder) / name
+        if path.is_file():
+            return pd.read_csv(path) if name.endswith(".csv") else pd.read_parquet(path)
+    raise EvsumoError(f"{folder}: no {' or '.join(names)} (table {table!r} is not in this run)")
 
 
 def help_text(width: int = 100) -> str:
     """One paragraph naming the files of a run folder, for ``evsumo run --help``."""
-    names = [n for n in RUN_FILES if n not in travel_files()]
+    names = [f.name for f in FILES if f.when != "travel"]
     text = (f"Results go to a run folder (--out, or <output.dir>/<name>-<time>): "
             f"{', '.join(names)}, sumo_* files in SUMO mode, and {MANIFEST} listing the files "
             f"the run wrote (--overwrite removes only those).")
@@ -55,7 +111,7 @@ def files_in(folder: Path) -> list[str]:
 
 def write_manifest(folder: Path, files: list[str]) -> None:
     """Write ``folder/manifest.json`` listing ``files`` (relative paths)."""
-    from evsumo import __version__
+    from evsumo.version import __version__
 
     write_text(folder / MANIFEST, json.dumps({"evsumo": __version__, "files": sorted(files)},
                                              indent=2) + "\n")

@@ -198,7 +198,7 @@ def same_inputs_check(tele_scn: Scenario, sumo: RunResult, teleport: RunResult,
                                                              t_ch.to_numpy(float))
     a, b = sumo.inputs.cars, teleport.inputs.cars
     same_cars = a is not None and b is not None and all(
-        np.array_equal(x, y)  # type: ignore[arg-type]  # soc: None in both or in neither
+        np.array_equal(x, y)  # type: ignore[arg-type]  # soc may be None: array_equal takes it
         for x, y in zip(a, b, strict=True))
     e_s, e_t = sumo.kpis.get("energy_initial_kwh"), teleport.kpis.get("energy_initial_kwh")
     same_soc = e_s is not None and e_t is not None and abs(e_s - e_t) < 1e-6 * max(1.0, e_s)

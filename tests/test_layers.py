@@ -45,6 +45,13 @@ def imported_modules(name: str, tree: ast.Module, known: set[str]) -> set[str]:
                     out.add(sub)
                 elif base in known:
                     out.add(base)
+    # importing a.b.c first runs the packages a.b's __init__: an edge too (not to name's own)
+    for target in list(out):
+        parts = target.split(".")
+        for i in range(2, len(parts)):
+            parent = ".".join(parts[:i])
+            if parent in known and not (name == parent or name.startswith(parent + ".")):
+                out.add(parent)
     out.discard(name)
     return out
 

@@ -1,6 +1,6 @@
 """Batch runs: scenario files and parameter grids run headless in parallel, resumable.
 
-The package is callable: ``evsumo.batch(...)`` is :func:`evsumo.api.batch`.
+The package is callable: ``evsumo.batch(...)`` is :func:`evsumo.batch.api.batch`.
 """
 
 import sys
@@ -15,10 +15,10 @@ __all__ = ["RunOutcome", "RunSpec", "plan_batch", "run_batch", "write_summary"]
 
 
 class _CallablePackage(ModuleType):
-    """This package, callable as :func:`evsumo.api.batch`."""
+    """This package, callable as :func:`evsumo.batch.api.batch`."""
 
     def __call__(self, *args, **kwargs):
-        from evsumo.api import batch
+        from evsumo.batch.api import batch
 
         return batch(*args, **kwargs)
 

@@ -1,6 +1,6 @@
 """Teleport against SUMO on the same demand, fleet, chargers, policies and seed.
 
-The package is callable: ``evsumo.compare(...)`` is :func:`evsumo.api.compare`.
+The package is callable: ``evsumo.compare(...)`` is :func:`evsumo.compare.api.compare`.
 """
 
 import sys
@@ -12,10 +12,10 @@ __all__ = ["CompareResult", "run_compare"]
 
 
 class _CallablePackage(ModuleType):
-    """This package, callable as :func:`evsumo.api.compare`."""
+    """This package, callable as :func:`evsumo.compare.api.compare`."""
 
     def __call__(self, *args, **kwargs):
-        from evsumo.api import compare
+        from evsumo.compare.api import compare
 
         return compare(*args, **kwargs)
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from evsumo.compare import tables
+import evsumo.compare.tables as tables
 from evsumo.demand.schema import OPTIONAL, REQUIRED
 from evsumo.engine.run import RunResult, run_folder, run_scenario
 from evsumo.errors import EvsumoError

@@ -330,6 +330,12 @@ def test_temporary_folder_is_removed_when_sumo_fails_to_start(grid, tmp_path, mo
     assert list(tmp_path.glob("evsumo-sumo-*")) == []
 
 
+def _default_sigint() -> None:
+    # pytest started as `pytest &` from a non-interactive shell has SIGINT ignored, and a child
+    # inherits that: it would ignore the SIGINT below and finish its run with exit 0.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_temporary_folder_is_removed_after_ctrl_c(grid, tmp_path):
     """SIGINT to `evsumo run` in SUMO mode, while it runs: no evsumo-sumo-* folder is left."""
     from evsumo.scenario import scenario_from_dict
@@ -348,7 +354,8 @@ def test_temporary_folder_is_removed_after_ctrl_c(grid, tmp_path):
     env = {**os.environ, "TMPDIR": str(tmp), "PYTHONPATH": str(Path(evsumo.__file__).parents[1])}
     proc = subprocess.Popen([sys.executable, "-m", "evsumo", "run", str(tmp_path / "ctrl_c.toml"),
                              "--out", str(tmp_path / "run")], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
     try:
         deadline = time.monotonic() + 60
         # the run is staged in a hidden folder beside --out until it ends

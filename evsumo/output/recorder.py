@@ -14,12 +14,36 @@ import pandas as pd
 from evsumo.domain.states import TripState
 
 EVENT_COLUMNS = ["time_s", "kind", "state", "car", "trip", "charger", "soc", "lat", "lon"]
-LEG_COLUMNS = ["car", "trip", "charger", "leg", "start_s", "end_s", "distance_mi",
-               "estimate_mi", "estimate_s", "outcome"]
-SESSION_COLUMNS = ["car", "charger", "arrive_s", "plug_s", "end_s", "kwh", "outcome"]
-SAMPLE_COLUMNS = ["time_s", "idle", "driving_without_passenger", "driving_with_passenger",
-                  "driving_to_charger", "waiting_for_charger", "charging", "avg_soc",
-                  "busy_chargers", "queued_cars"]
+#: each table's columns and their types: a table without rows keeps them (and so does its file)
+LEG_DTYPES = {"car": "int64", "trip": "int64", "charger": "int64", "leg": "category",
+              "start_s": "float64", "end_s": "float64", "distance_mi": "float64",
+              "estimate_mi": "float64", "estimate_s": "float64", "outcome": "category"}
+SESSION_DTYPES = {"car": "int64", "charger": "int64", "arrive_s": "float64",
+                  "plug_s": "float64", "end_s": "float64", "kwh": "float64",
+                  "outcome": "category"}
+SAMPLE_DTYPES = {"time_s": "float64", "idle": "int64", "driving_without_passenger": "int64",
+                 "driving_with_passenger": "int64", "driving_to_charger": "int64",
+                 "waiting_for_charger": "int64", "charging": "int64", "avg_soc": "float64",
+                 "busy_chargers": "int64", "queued_cars": "int64"}
+LEG_COLUMNS = list(LEG_DTYPES)
+SESSION_COLUMNS = list(SESSION_DTYPES)
+SAMPLE_COLUMNS = list(SAMPLE_DTYPES)
+
+
+def _categories(names) -> pd.Index:
+    # string-typed even when empty: Parquet keeps an empty category column as one only then
+    return pd.Index(sorted(set(names)), dtype=str)
+
+
+def _typed_table(rows: list[tuple], dtypes: dict[str, str]) -> pd.DataFrame:
+    """``rows`` as a table whose columns have ``dtypes``, also when there are no rows."""
+    df = pd.DataFrame.from_records(rows, columns=list(dtypes))
+    for col, dtype in dtypes.items():
+        if dtype == "category":
+            df[col] = pd.Categorical(df[col], categories=_categories(df[col]))
+        else:
+            df[col] = df[col].astype(dtype)
+    return df
 
 
 class Recorder:
@@ -81,8 +105,8 @@ class Recorder:
         codes = ints[:, 0]
         columns = {"time_s": floats[:, 0].copy()}
         for i, col in enumerate(("kind", "state")):
-            names = sorted({pair[i] for pair in pairs})
-            lookup = np.array([names.index(pair[i]) for pair in pairs], np.int8)
+            names = _categories(pair[i] for pair in pairs)
+            lookup = np.array([names.get_loc(pair[i]) for pair in pairs], np.int8)
             columns[col] = pd.Categorical.from_codes(lookup[codes], names)
         for i, col in enumerate(("car", "trip", "charger"), start=1):
             columns[col] = ints[:, i].astype(np.int32)
@@ -92,20 +116,15 @@ class Recorder:
 
     def leg_table(self) -> pd.DataFrame:
         """Every driven leg (:data:`LEG_COLUMNS`; ``leg`` is the kind)."""
-        df = pd.DataFrame.from_records(self._legs, columns=LEG_COLUMNS)
-        df["leg"] = df["leg"].astype("category")
-        df["outcome"] = df["outcome"].astype("category")
-        return df
+        return _typed_table(self._legs, LEG_DTYPES)
 
     def session_table(self) -> pd.DataFrame:
         """Every charging session (:data:`SESSION_COLUMNS`)."""
-        df = pd.DataFrame.from_records(self._sessions, columns=SESSION_COLUMNS)
-        df["outcome"] = df["outcome"].astype("category")
-        return df
+        return _typed_table(self._sessions, SESSION_DTYPES)
 
     def sample_table(self) -> pd.DataFrame:
         """The time series (:data:`SAMPLE_COLUMNS`)."""
-        return pd.DataFrame.from_records(self._samples, columns=SAMPLE_COLUMNS)
+        return _typed_table(self._samples, SAMPLE_DTYPES)
 
     def trip_table(self, trips: pd.DataFrame, requested_mi: np.ndarray,
                    requested_s: np.ndarray) -> pd.DataFrame:

@@ -269,7 +269,8 @@ def download_osm(place: str, bounds: tuple[float, ...], dest: Path, name: str = 
         if place:
             graph = ox.graph_from_place(place, network_type="drive", simplify=False)
         else:
-            graph = ox.graph_from_bbox(tuple(bounds),  # type: ignore[arg-type]  # 4 numbers
+            west, south, east, north = bounds
+            graph = ox.graph_from_bbox((west, south, east, north),
                                        network_type="drive", simplify=False)
         dest.parent.mkdir(parents=True, exist_ok=True)
         plain = dest.with_suffix("")

@@ -7,22 +7,16 @@ through the CLI entry point, so a traceback fails the test with its stack.
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pandas as pd
 import pytest
+from tool_module import load_tool
 
 from evsumo.cli.main import main
 from evsumo.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("bad_inputs", ROOT / "tools" / "bad_inputs.py")
-bad_inputs = importlib.util.module_from_spec(_spec)
-sys.modules["bad_inputs"] = bad_inputs
-_spec.loader.exec_module(bad_inputs)
+bad_inputs = load_tool("bad_inputs")
 
 
 def test_the_table_covers_every_kind_of_input():

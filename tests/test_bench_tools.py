@@ -2,25 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _tool(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from tool_module import load_tool
 
 
 @pytest.mark.sumo
 def test_bench_sumo_runs_twice_in_a_row(data_dir, grid, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
-    bench = _tool("bench_sumo")
+    bench = load_tool("bench_sumo")
     argv = ["--skip-build", "--net", str(grid), "--hours", "0.1", "--fleet", "20",
             "--trips-per-day", "200000"]
     assert bench.main(argv) == 0

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+from tool_module import load_tool
 
 from evsumo.engine.run import run_scenario
 from evsumo.scenario import load_scenario
@@ -14,11 +14,6 @@ from evsumo.scenario import load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _tool(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +28,7 @@ def run_dir(tmp_path_factory) -> Path:
 
 
 def test_days_add_up_to_the_run(run_dir):
-    tool = _tool("daily_balance")
+    tool = load_tool("daily_balance")
     table, info = tool.daily_table(run_dir)
     kpis = json.loads((run_dir / "kpis.json").read_text())
     assert list(table.columns) == ["day 1", "day 2", "day 3"]
@@ -48,7 +43,7 @@ def test_days_add_up_to_the_run(run_dir):
 
 def test_fleet_energy_carries_from_day_to_day(run_dir):
     """Energy at 00:00 of the next day = energy at 00:00 + charged − driven that day."""
-    table, _ = _tool("daily_balance").daily_table(run_dir)
+    table, _ = load_tool("daily_balance").daily_table(run_dir)
     energy = table.loc["fleet kWh at 00:00"].astype(float).to_numpy()
     charged = table.loc["kWh charged"].astype(float).to_numpy()
     driven = table.loc["kWh driven: total"].astype(float).to_numpy()
@@ -59,7 +54,7 @@ def test_fleet_energy_carries_from_day_to_day(run_dir):
 
 def test_cli_prints_one_table_per_run_and_refuses_an_unfinished_folder(run_dir, tmp_path,
                                                                        capsys):
-    tool = _tool("daily_balance")
+    tool = load_tool("daily_balance")
     assert tool.main([str(run_dir), "--hourly"]) == 0
     out = capsys.readouterr().out
     assert "| service % |" in out and "| hour |" in out

@@ -25,6 +25,8 @@ from evsumo.policies.protocols import AvailableSet, Candidates, ChargerChoice, S
 from evsumo.travel.base import TravelModel
 
 STATE_NAMES = {int(s): s.name for s in CarState}
+#: the KPI counter of the matches that took a car in each state
+MATCHED_FROM = {int(s): f"matched_from_{s.name.lower()}" for s in CarState}
 TRIP_STATE_NAMES = {s: s.name for s in TripState}   # Enum.name is a slow descriptor
 # Plain ints: numpy comparisons with IntEnum members are several times slower on the hot path.
 IDLE, TO_PICKUP, WITH_PASSENGER, TO_CHARGER, WAITING, CHARGING = (int(s) for s in CarState)
@@ -220,7 +222,7 @@ class Simulation:
     def start_trip(self, car: int, trip: int) -> None:
         """Interrupt any charging activity, mark the match, and start driving to the pickup."""
         f, d = self.fleet, self.demand
-        matched_from = f"matched_from_{STATE_NAMES[int(f.state[car])].lower()}"
+        matched_from = MATCHED_FROM[int(f.state[car])]
         self.counters[matched_from] = self.counters.get(matched_from, 0) + 1
         if f.state[car] >= TO_CHARGER:
             self.interrupt_charging(car)

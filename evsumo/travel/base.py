@@ -3,7 +3,9 @@
 Modelled on RidePy's ``TransportSpace`` (``d``/``t``, ``interp_*``, ``random_point``): a travel
 model is a space of WGS84 ``(lat, lon)`` points with
 
-* distances and times between points: :meth:`TravelModel.estimate` (cheap, vectorised);
+* distances and times between points: :meth:`TravelModel.estimate` (cheap, vectorised), and
+  over the network with its current travel times, :meth:`TravelModel.eta_to` (many cars to one
+  point) and :meth:`TravelModel.eta_from` (one car to many points);
 * its points: :meth:`TravelModel.snap` moves points onto it, :meth:`TravelModel.random_points`
   draws points uniformly on it, :attr:`TravelModel.region` bounds it, and
   :attr:`TravelModel.ranking_minkowski_p` names the plane geometry that ranks stations;
@@ -120,6 +122,21 @@ class TravelModel(ABC):
         ``(lat_min, lat_max, lon_min, lon_max)`` that :meth:`snap` accepts (uniform
         placement of cars and stations). Default: uniform over the whole box."""
         return uniform_on_sphere(count, bounds, rng)
+
+    def eta_to(self, cars: np.ndarray, lat: np.ndarray, lon: np.ndarray, dest_lat: float,
+               dest_lon: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(distance_mi, time_s)`` over the network *now* (current travel times) from each of
+        ``cars``, standing or driving at ``(lat, lon)``, to one point (``matching.eta =
+        "network"`` re-ranks the nearest candidates of a request with it). Default: the
+        :meth:`estimate`, for a model whose estimate is its network."""
+        return self.estimate(lat, lon, dest_lat, dest_lon)
+
+    def eta_from(self, car: int, lat: float, lon: float, dest_lat: np.ndarray,
+                 dest_lon: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(distance_mi, time_s)`` over the network *now* from ``car`` at ``(lat, lon)`` to
+        each of several points (``charging.eta = "network"`` re-ranks stations with it).
+        Default: the :meth:`estimate`."""
+        return self.estimate(lat, lon, dest_lat, dest_lon)
 
     # ------------------------------------------------------------------ drives
 

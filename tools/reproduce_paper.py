@@ -1,31 +1,55 @@
 """Run ``scenarios/paper/`` (paper mode, teleport) with several seeds and print Tables 3 and 4
 beside the paper's figures: mean ± std over the seeds, the paper's value and the gap per cell.
+With ``--net NAME``: the same twelve scenarios at a reduced scale in teleport and SUMO meso mode
+(estimate and network dispatch), run through ``evsumo batch``, and ``docs/congestion-results.md``.
 
 Usage::
 
     python tools/reproduce_paper.py [--seeds 3] [--jobs 2] [--out runs/paper]   # EVSUMO_DATA set
     python tools/reproduce_paper.py --collect --out runs/paper    # re-print from finished runs
     python tools/reproduce_paper.py --only table4_2_closest --seeds 1 --set duration_h=2
+    python tools/reproduce_paper.py --net manhattan [--columns teleport estimate network]
+        [--scale 0.1] [--start 2024-05-01T16:00:00] [--hours 4] [--out runs/congestion]
+    python tools/reproduce_paper.py --net manhattan --collect      # only rewrite the document
+    python tools/reproduce_paper.py --net manhattan --eta-cost table4_3_power_of_1.1
 
 Each run is an ordinary run folder ``<out>/<scenario>/seed<k>/`` (seeds 1..N). The tool is
 resumable: a run whose ``kpis.json`` exists (and is not partial) is not run again, so an
 interrupted reproduction goes on where it stopped; remove a folder to redo it. ``--set``
 overrides go into every run; runs made with other overrides are not told apart, so use another
 ``--out`` for them. The tables are written to ``<out>/tables.md`` and ``<out>/tables.csv``.
+
+With ``--net``, the tool writes a batch plan (one grid file per column and scenario under
+``<out>/plan/<column>/``: the paper scenario scaled down, the column's travel model and dispatch,
+seeds 1..N) and runs it with ``evsumo batch`` into ``<out>/runs/``, so finished runs are reused and
+an interrupted call resumes (``evsumo batch <out>/plan --out <out>/runs`` runs the same plan).
+A column whose plan does not validate (a scenario key this evsumo lacks) is reported and
+skipped. The document is written from the run folders only; its discussion block (between the
+``discussion`` markers) is kept from the existing document. ``--eta-cost SCENARIO`` runs one
+scenario (seed 1) with estimate then network dispatch in child processes and records their
+mean pickup time and CPU seconds in ``<out>/eta_cost.json``, which the document shows.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
+import subprocess
 import sys
 import time
+import tomllib
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from datetime import datetime
 from itertools import combinations
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import tomli_w
+from scipy import stats
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios" / "paper"
@@ -147,20 +171,450 @@ def markdown(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+# ---------------------------------------------------------------------------------------------
+# --net: the paper's tables under congestion (docs/congestion-results.md)
+
+DOC = ROOT / "docs" / "congestion-results.md"
+DISCUSSION_START = "<!-- discussion: hand-written, kept by the tool -->"
+DISCUSSION_END = "<!-- end of discussion -->"
+
+#: Columns beside the paper's figures: name -> heading. Every column runs the same reduced scale.
+COLUMNS = {
+    "teleport": "teleport",
+    "estimate": "SUMO, estimate dispatch",
+    "network": "SUMO, network dispatch",
+}
+
+#: The paper's conclusions the document checks in every column: (table, scenario A, scenario B,
+#: metric key, what the paper says of A - B).
+CONCLUSIONS = [
+    ("3", "table3_4_power_of_10", "table3_1_closest_available", "service_level",
+     "few chargers: power-of-10 serves more than closest available"),
+    ("3", "table3_4_power_of_10", "table3_2_closest", "service_level",
+     "few chargers: power-of-10 serves more than closest (power-of-1)"),
+    ("3", "table3_2_closest", "table3_1_closest_available", "avg_pickup_time_min",
+     "few chargers: closest has shorter pickups than closest available"),
+    ("3", "table3_5_adaptive_d", "table3_1_closest_available", "service_level",
+     "few chargers: adaptive d serves more than closest available"),
+    ("3", "table3_6_power_of_10_night", "table3_4_power_of_10", "avg_time_to_charger_min",
+     "night charging shortens the drive to a charger"),
+    ("3", "table3_6_power_of_10_night", "table3_7_power_of_10_night_no_interrupt",
+     "service_level", "interrupting charges serves more"),
+    ("4", "table4_5_power_of_5", "table4_1_closest_available", "service_level",
+     "many chargers: power-of-5 serves fewer than closest available"),
+    ("4", "table4_5_power_of_5", "table4_2_closest", "avg_pickup_time_min",
+     "many chargers: power-of-5 has longer pickups than closest"),
+]
+
+#: Scenario keys the document reads from each run's scenario.toml to state the scale.
+SCALE_KEYS = ["start", "duration_h", "fleet.size", "chargers.count", "chargers.posts",
+              "demand.trips_per_day", "demand.manhattan_only"]
+
+
+@dataclass(frozen=True)
+class Scale:
+    """The reduced scale of every congestion run: counts × ``fraction``, one time window."""
+
+    fraction: float = 0.1
+    start: datetime = datetime(2024, 5, 1, 16)
+    hours: float = 4.0
+
+    def settings(self, scenario: Path) -> dict:
+        """The overrides that scale the paper scenario file ``scenario`` down.
+
+        Fleet, stations and daily trips are multiplied by ``fraction`` together; the demand is
+        Manhattan-only, so that SUMO (whose network is the island) and teleport serve the same
+        requests.
+        """
+        paper = tomllib.loads(scenario.read_text())
+        return {"start": self.start, "duration_h": self.hours,
+                "fleet.size": max(1, round(paper["fleet"]["size"] * self.fraction)),
+                "chargers.count": max(1, round(paper["chargers"]["count"] * self.fraction)),
+                "demand.trips_per_day": round(paper["demand"]["trips_per_day"] * self.fraction, 1),
+                "demand.manhattan_only": True, "output.plots": False}
+
+
+def column_settings(column: str, net: str) -> dict:
+    """The travel model and dispatch ETAs of ``column``.
+
+    ``estimate`` leaves ``matching.eta`` unset: the estimate is its default, and runs made before
+    the key existed stay finished for ``evsumo batch`` (their overrides are unchanged).
+    """
+    if column == "teleport":
+        return {"travel.model": "teleport"}
+    sumo = {"travel.model": "sumo", "sumo.net": net, "sumo.mode": "meso"}
+    if column == "network":
+        sumo |= {"matching.eta": "network", "charging.eta": "network"}
+    return sumo
+
+
+def group_name(scenario: str, column: str) -> str:
+    """The batch group (run name without its seed) of one scenario in one column."""
+    return f"{scenario}-{column}"
+
+
+def write_plan(out: Path, column: str, names: list[str], seeds: int, scale: Scale,
+               net: str) -> list[Path]:
+    """The grid files of ``column`` (one per scenario) under ``out/plan/<column>/``."""
+    folder = out / "plan" / column
+    folder.mkdir(parents=True, exist_ok=True)
+    files = []
+    for name in names:
+        base = SCENARIOS / f"{name}.toml"
+        plan = {"batch": {"base": os.path.relpath(base, folder),
+                          "name": group_name(name, column),
+                          "seeds": list(range(1, seeds + 1)),
+                          "set": scale.settings(base) | column_settings(column, net)}}
+        path = folder / f"{name}.toml"
+        path.write_text(f"# written by tools/reproduce_paper.py --net {net}: {name}, "
+                        f"column {column}\n" + tomli_w.dumps(plan))
+        files.append(path)
+    return files
+
+
+def run_plan(out: Path, columns: list[str], names: list[str], seeds: int, scale: Scale,
+             net: str, jobs: int) -> None:
+    """Write the plan of every column and run the columns whose plan validates, as one batch."""
+    from evsumo.batch import plan_batch, run_batch, write_summary
+    from evsumo.errors import EvsumoError
+
+    runs = []
+    for column in columns:
+        try:
+            runs += plan_batch(write_plan(out, column, names, seeds, scale, net))
+        except EvsumoError as exc:
+            print(f"column {column}: not run: {exc}", file=sys.stderr, flush=True)
+    if not runs:
+        return
+    # seed 1 of every scenario first: a run stopped early still has a full table of one seed
+    runs.sort(key=lambda run: run.seed or 0)
+    print(f"{len(runs)} run(s) in the plan", file=sys.stderr, flush=True)
+    outcomes = run_batch(runs, out / "runs", jobs=jobs,
+                         progress=lambda line: print(line, file=sys.stderr, flush=True))
+    write_summary(out / "runs", runs, outcomes)
+
+
+def _flat(table: dict, prefix: str = "") -> dict:
+    """A nested TOML table as ``{"a.b": value}``."""
+    flat = {}
+    for key, value in table.items():
+        if isinstance(value, dict):
+            flat |= _flat(value, f"{prefix}{key}.")
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def read_run(folder: Path) -> dict | None:
+    """A finished batch run in ``folder`` (``done`` marker, complete ``kpis.json``): its KPIs,
+    its scenario's keys (flattened) and its wall time; None otherwise."""
+    kpis = finished(folder)
+    if kpis is None or not (folder / "done").exists():
+        return None
+    scenario = _flat(tomllib.loads((folder / "scenario.toml").read_text()))
+    wall = json.loads((folder / "done").read_text()).get("wall_s", kpis.get("wall_s"))
+    return {"kpis": kpis, "scenario": scenario, "wall_s": wall}
+
+
+def collect_congestion(runs_dir: Path, seeds: int) -> dict[tuple[str, str], list[dict]]:
+    """The finished runs under ``runs_dir`` by (column, scenario), seeds 1..``seeds``."""
+    found = {}
+    for column in COLUMNS:
+        for name in PAPER:
+            runs = [r for s in range(1, seeds + 1)
+                    if (r := read_run(runs_dir / f"{group_name(name, column)}-seed={s}"))]
+            if runs:
+                found[column, name] = runs
+    return found
+
+
+def _values(runs: list[dict], key: str) -> np.ndarray:
+    return np.array([float(r["kpis"][key]) for r in runs if r["kpis"].get(key) is not None])
+
+
+def _mean_std(runs: list[dict], key: str) -> str:
+    """``mean ± std`` of ``key`` over ``runs``; ``not run``, or ``n/a`` where it is undefined."""
+    values = _values(runs, key)
+    if not runs:
+        return "not run"
+    if not values.size:
+        return "n/a"
+    spread = f" ± {values.std(ddof=1):.2f}" if values.size > 1 else ""
+    return f"{values.mean():.2f}{spread}"
+
+
+def _difference(a: np.ndarray, b: np.ndarray) -> str:
+    """Mean of ``a`` minus mean of ``b``, with Welch's t-test at 5% when both have 2+ seeds."""
+    if not a.size or not b.size:
+        return "–"
+    diff = a.mean() - b.mean()
+    if a.size < 2 or b.size < 2:
+        return f"{diff:+.2f}"
+    if np.allclose(a, a[0]) and np.allclose(b, b[0]):
+        return f"{diff:+.2f}" + ("" if diff == 0 else " *")
+    p = stats.ttest_ind(a, b, equal_var=False).pvalue
+    return f"{diff:+.2f}" + (" *" if p < 0.05 else "")
+
+
+def scale_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
+    """What the runs were, read from their scenario files: the scale, per column the travel
+    model, the traffic profile, runs and wall time. An error if one column mixes scales."""
+    lines = []
+    for column, heading in COLUMNS.items():
+        runs = [r for (c, _), rs in kpis.items() if c == column for r in rs]
+        if not runs:
+            lines.append(f"- **{heading}**: not run.")
+            continue
+        seen = {k: sorted({str(r["scenario"].get(k)) for r in runs}) for k in SCALE_KEYS}
+        mixed = [k for k in ("start", "duration_h", "demand.trips_per_day",
+                             "demand.manhattan_only") if len(seen[k]) > 1]
+        if mixed:
+            raise SystemExit(f"column {column}: runs of several scales ({mixed[0]}: "
+                             f"{', '.join(seen[mixed[0]])}); use another --out")
+        first = runs[0]["scenario"]
+        travel = first.get("travel.model")
+        if travel == "sumo":
+            travel = (f"SUMO {first.get('sumo.mode')} on `{first.get('sumo.net')}`, "
+                      f"matching.eta = {first.get('matching.eta', 'estimate')!r}, "
+                      f"charging.eta = {first.get('charging.eta', 'estimate')!r}")
+            profiles = sorted({r["kpis"].get("traffic_profile") or "none" for r in runs})
+            travel += "; traffic profile: " + " / ".join(profiles)
+        else:
+            travel = (f"teleport, Haversine × {first.get('travel.correction_factor')} at "
+                      f"{first.get('travel.speed_mph')} mph")
+        walls = np.array([float(r["wall_s"]) for r in runs])
+        lines.append(f"- **{heading}**: {travel}. {len(runs)} runs, {walls.mean():.0f} s wall "
+                     f"per run on average (under the load of the day).")
+    runs = [r for rs in kpis.values() for r in rs]
+    if runs:
+        s = runs[0]["scenario"]
+        fleets = sorted({int(r["scenario"]["fleet.size"]) for r in runs})
+        chargers = sorted({int(r["scenario"]["chargers.count"]) for r in runs})
+        lines.insert(0, f"- **Scale** (read from the runs): {s['duration_h']:g} h from "
+                        f"{s['start']}, "
+                        f"{', '.join(map(str, fleets))} EVs, "
+                        f"{' / '.join(map(str, chargers))} stations × {s['chargers.posts']} "
+                        f"posts (Table 3 / Table 4), {s['demand.trips_per_day']:,} trips per day "
+                        f"(TLC-calibrated synthetic"
+                        f"{', Manhattan-only' if s['demand.manhattan_only'] else ''}).")
+    return lines
+
+
+def congestion_tables(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
+    """Per paper table and metric: a Markdown table of the policies, paper beside each column."""
+    lines = []
+    heads = ["policy", "paper", *COLUMNS.values(), "network − estimate"]
+    for table, title in [("3", "Table 3 (67 chargers at full scale)"),
+                         ("4", "Table 4 (270 chargers at full scale)")]:
+        lines += [f"### {title}", ""]
+        for index, (key, metric) in enumerate(METRICS):
+            lines += [f"**{metric}**", "", "| " + " | ".join(heads) + " |",
+                      "|---" * len(heads) + "|"]
+            for name, (t, label, paper) in PAPER.items():
+                if t != table:
+                    continue
+                runs = {c: kpis.get((c, name), []) for c in COLUMNS}
+                cells = [label, f"{paper[index]:.2f}", *(_mean_std(r, key) for r in runs.values()),
+                         _difference(_values(runs["network"], key),
+                                     _values(runs["estimate"], key))]
+                lines.append("| " + " | ".join(cells) + " |")
+            lines.append("")
+    return lines
+
+
+def conclusion_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
+    """The paper's conclusions, each as the difference A − B per column."""
+    heads = ["paper's conclusion", "metric", "paper A − B", *COLUMNS.values()]
+    labels = dict(METRICS)
+    lines = ["| " + " | ".join(heads) + " |", "|---" * len(heads) + "|"]
+    for table, a, b, key, text in CONCLUSIONS:
+        index = [k for k, _ in METRICS].index(key)
+        paper = PAPER[a][2][index] - PAPER[b][2][index]
+        cells = [f"Table {table}: {text} (A = {PAPER[a][1]}, B = {PAPER[b][1]})", labels[key],
+                 f"{paper:+.2f}"]
+        cells += [_difference(_values(kpis.get((c, a), []), key),
+                              _values(kpis.get((c, b), []), key)) for c in COLUMNS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def eta_cost_lines(path: Path) -> list[str]:
+    """The network-vs-estimate measurement of ``--eta-cost`` (``eta_cost.json``), if made."""
+    if not path.exists():
+        return ["Not measured yet (`--eta-cost SCENARIO` writes it)."]
+    cost = json.loads(path.read_text())
+    lines = [f"`{cost['command']}`: {cost['scenario']}, seed {cost['seed']}, "
+             f"{cost['settings']}; measured {cost['measured']} (UTC) on this machine, load average "
+             f"{cost['load_before']:.1f} before and {cost['load_after']:.1f} after; CPU seconds "
+             "of the child process (SUMO runs inside it through libsumo).", "",
+             "| dispatch | mean pickup min | p90 pickup min | service % | CPU s | wall s |",
+             "|---|---|---|---|---|---|"]
+    for eta in ("estimate", "network"):
+        r = cost["runs"].get(eta)
+        if r is None:
+            lines.append(f"| {eta} | not run | | | | |")
+            continue
+        lines.append(f"| {eta} | {r['avg_pickup_time_min']:.2f} | {r['p90_pickup_time_min']:.2f} "
+                     f"| {r['service_level']:.2f} | {r['cpu_s']:.1f} | {r['wall_s']:.1f} |")
+    if all(e in cost["runs"] for e in ("estimate", "network")):
+        est, net = cost["runs"]["estimate"], cost["runs"]["network"]
+        lines += ["", f"Network / estimate: mean pickup "
+                      f"{net['avg_pickup_time_min'] / est['avg_pickup_time_min']:.3f}, "
+                      f"CPU {net['cpu_s'] / est['cpu_s']:.2f}×."]
+    return lines
+
+
+def kept_discussion(doc: Path) -> list[str]:
+    """The hand-written discussion block of the existing document (markers included)."""
+    if doc.exists():
+        text = doc.read_text()
+        start, end = text.find(DISCUSSION_START), text.find(DISCUSSION_END)
+        if 0 <= start < end:
+            return text[start:end + len(DISCUSSION_END)].splitlines()
+    return [DISCUSSION_START, "", "(No discussion written yet.)", "", DISCUSSION_END]
+
+
+def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_cost: Path,
+                        discussion: list[str]) -> str:
+    """The whole of docs/congestion-results.md from the collected runs."""
+    lines = [
+        "# The paper's tables under congestion",
+        "",
+        "<!-- Written by tools/reproduce_paper.py --net from run folders: edit the tool, or the "
+        "discussion block, not the tables. -->",
+        "",
+        "Tables 3 and 4 of the paper (Zhang & Varma) beside the same twelve scenarios "
+        "(`scenarios/paper/`, paper mode) run by evsumo at a reduced scale in three columns: "
+        "teleport (the paper's travel model), SUMO meso with dispatch on the teleport estimate, "
+        "and SUMO meso with dispatch on network travel times (`matching.eta = \"network\"`, "
+        "`charging.eta = \"network\"`). Regenerate it with",
+        "",
+        "```",
+        f"python tools/reproduce_paper.py --net {net} --seeds 3 --jobs 2   # with EVSUMO_DATA set",
+        f"python tools/reproduce_paper.py --net {net} --collect             # only this document",
+        "```",
+        "",
+        "The runs are an `evsumo batch` plan (`runs/congestion/plan/`, one grid file per column "
+        "and scenario) run into `runs/congestion/runs/`; finished runs are reused and an "
+        "interrupted call resumes. Everything below the runs' description is computed from "
+        "those run folders, except the discussion at the end, which is hand-written.",
+        "",
+        "## The runs",
+        "",
+        *scale_lines(kpis),
+        "",
+        "## Tables 3 and 4",
+        "",
+        "Cells: mean ± sample standard deviation over the seeds; *paper* is the paper's "
+        "three-day figure at full scale. *network − estimate*: difference of the means, `*` "
+        "when Welch's t-test tells the two apart at 5%; – where either is missing. *n/a*: the "
+        "KPI is undefined in those runs (no drive to a charger arrived).",
+        "",
+        *congestion_tables(kpis),
+        "## The paper's conclusions, column by column",
+        "",
+        "Difference of the means A − B in each column (`*`: Welch's t-test at 5% over the seeds; "
+        "without `*` the two policies cannot be told apart at this number of seeds).",
+        "",
+        *conclusion_lines(kpis),
+        "",
+        "## Network ETAs against the estimate, one run each",
+        "",
+        *eta_cost_lines(eta_cost),
+        "",
+        "## Discussion",
+        "",
+        *discussion,
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def measure_eta_cost(out: Path, name: str, scale: Scale, net: str, seed: int = 1) -> None:
+    """Run ``name`` with estimate then network dispatch in child processes; write their KPIs,
+    CPU and wall seconds to ``out/eta_cost.json``."""
+    base = SCENARIOS / f"{name}.toml"
+    settings = scale.settings(base) | {"output.plots": False}
+    record = {"scenario": name, "seed": seed,
+              "settings": ", ".join(f"{k} = {v}" for k, v in settings.items()
+                                    if k != "output.plots"),
+              "command": f"python tools/reproduce_paper.py --net {net} --eta-cost {name}",
+              "measured": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+              "load_before": os.getloadavg()[0], "runs": {}}
+    from evsumo.batch.plan import toml_value
+
+    for eta in ("estimate", "network"):
+        folder = out / "eta_cost" / eta
+        sets = settings | column_settings(eta, net) | {"seed": seed}
+        cmd = [sys.executable, "-m", "evsumo", "run", str(base), "-q", "--out", str(folder),
+               "--overwrite"]
+        cmd += [a for k, v in sets.items() for a in ("--set", f"{k}={toml_value(v)}")]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        started = time.perf_counter()
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        wall = time.perf_counter() - started
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if done.returncode:
+            print(f"--eta-cost {eta}: exit {done.returncode}: {done.stderr.strip()[-500:]}",
+                  file=sys.stderr)
+            continue
+        kpis = json.loads((folder / "kpis.json").read_text())
+        record["runs"][eta] = {
+            "cpu_s": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
+            "wall_s": wall, **{k: kpis[k] for k in ("avg_pickup_time_min", "p90_pickup_time_min",
+                                                     "service_level")}}
+    record["load_after"] = os.getloadavg()[0]
+    (out / "eta_cost.json").write_text(json.dumps(record, indent=2) + "\n")
+
+
+def congestion_main(args: argparse.Namespace) -> int:
+    """``--net``: run the plan (unless ``--collect``), then write the document."""
+    scale = Scale(args.scale, datetime.fromisoformat(args.start), args.hours)
+    names = args.only or list(PAPER)
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.eta_cost:
+        measure_eta_cost(args.out, args.eta_cost, scale, args.net)
+    elif not args.collect:
+        run_plan(args.out, args.columns, names, args.seeds, scale, args.net, args.jobs)
+    kpis = collect_congestion(args.out / "runs", args.seeds)
+    text = congestion_markdown(kpis, args.net, args.out / "eta_cost.json",
+                               kept_discussion(args.doc))
+    args.doc.write_text(text)
+    print(f"wrote {args.doc} from {sum(map(len, kpis.values()))} run(s)", file=sys.stderr)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the missing paper runs (or just collect) and print the comparison tables."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "paper")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="output folder (default runs/paper, with --net runs/congestion)")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per column, 1..N (default 3)")
     ap.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
     ap.add_argument("--collect", action="store_true", help="only print from finished runs")
     ap.add_argument("--only", nargs="*", default=None, help="scenario names to run")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="scenario override for every run (repeatable)")
+    ap.add_argument("--net", default=None, help="SUMO network: run the congestion tables")
+    ap.add_argument("--columns", nargs="+", default=list(COLUMNS), choices=list(COLUMNS),
+                    help="--net: columns to run (default all)")
+    ap.add_argument("--scale", type=float, default=0.1,
+                    help="--net: fleet, stations and trips as a fraction of the paper's")
+    ap.add_argument("--start", default="2024-05-01T16:00:00", help="--net: window start")
+    ap.add_argument("--hours", type=float, default=4.0, help="--net: window length, hours")
+    ap.add_argument("--doc", type=Path, default=DOC, help="--net: the document to write")
+    ap.add_argument("--eta-cost", default=None, metavar="SCENARIO",
+                    help="--net: time one scenario with estimate and network dispatch")
     args = ap.parse_args(argv)
     unknown = sorted(set(args.only or ()) - set(PAPER))
     if unknown:
         ap.error(f"unknown scenario(s) {', '.join(unknown)} (known: {', '.join(PAPER)})")
+    if args.net is not None:
+        args.out = args.out or ROOT / "runs" / "congestion"
+        if args.set:
+            ap.error("--set is not used with --net (the scale has its own options)")
+        return congestion_main(args)
+    args.out = args.out or ROOT / "runs" / "paper"
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.collect:
         todo = [(n, s) for n in (args.only or list(PAPER)) for s in range(1, args.seeds + 1)

@@ -1,0 +1,145 @@
+"""tools/reproduce_paper.py --net: the batch plan it writes, and docs/congestion-results.md
+written from run folders (fabricated here: kpis.json, done, scenario.toml)."""
+
+import json
+
+import numpy as np
+import pytest
+import tomli_w
+from tool_module import load_tool
+
+from evsumo.batch import plan_batch
+from evsumo.errors import EvsumoError
+from evsumo.scenario import load_scenario
+from evsumo.scenario.load import fields_table
+
+tool = load_tool("reproduce_paper")
+
+PICKUPS = {  # (column, scenario) -> pickup minutes of seeds 1..3
+    ("teleport", "table3_1_closest_available"): [3.0, 3.5, 4.0],
+    ("teleport", "table3_4_power_of_10"): [8.0, 8.5, 9.0],
+    ("estimate", "table3_1_closest_available"): [6.0, 6.2, 6.4],
+    ("estimate", "table3_4_power_of_10"): [12.0, 12.5, 13.0],
+    ("network", "table3_4_power_of_10"): [10.0, 10.2, 10.4],
+}
+
+
+def fabricated_run(folder, column, scenario, pickup, seed, duration_h=4.0, partial=False):
+    folder.mkdir(parents=True)
+    kpis = {"partial": partial, "avg_pickup_time_min": pickup, "service_level": 90.0 + seed,
+            "workload_served": 88.0, "avg_time_to_charger_min": None if column == "teleport"
+            else 7.0 + seed, "traffic_profile": "" if column == "teleport" else "profile P"}
+    (folder / "kpis.json").write_text(json.dumps(kpis))
+    (folder / "done").write_text(json.dumps({"wall_s": 10.0 * seed}))
+    travel = ({"model": "teleport", "correction_factor": 1.38, "speed_mph": 11.21}
+              if column == "teleport" else {"model": "sumo"})
+    scenario_toml = {"name": scenario, "start": "2024-05-01 16:00:00", "duration_h": duration_h,
+                     "fleet": {"size": 210}, "chargers": {"count": 7, "posts": 4},
+                     "demand": {"trips_per_day": 7513.9, "manhattan_only": True},
+                     "travel": travel, "sumo": {"net": "manhattan", "mode": "meso"}}
+    (folder / "scenario.toml").write_text(tomli_w.dumps(scenario_toml))
+
+
+@pytest.fixture
+def runs_dir(tmp_path):
+    runs = tmp_path / "runs"
+    for (column, scenario), pickups in PICKUPS.items():
+        for seed, pickup in enumerate(pickups, 1):
+            fabricated_run(runs / f"{scenario}-{column}-seed={seed}", column, scenario, pickup,
+                           seed)
+    # not finished: a killed run (partial) and one without its done marker
+    fabricated_run(runs / "table4_1_closest_available-estimate-seed=1", "estimate",
+                   "table4_1_closest_available", 99.0, 1, partial=True)
+    fabricated_run(runs / "table4_2_closest-estimate-seed=1", "estimate", "table4_2_closest",
+                   99.0, 1)
+    (runs / "table4_2_closest-estimate-seed=1" / "done").unlink()
+    return runs
+
+
+def row(text, label):
+    """The cells of the first table row of ``text`` whose policy is ``label``."""
+    line = next(line for line in text.splitlines() if line.startswith(f"| {label} |"))
+    return [cell.strip() for cell in line.strip("|").split("|")]
+
+
+def test_document_from_run_folders(runs_dir, tmp_path):
+    kpis = tool.collect_congestion(runs_dir, seeds=3)
+    assert sorted(kpis) == sorted(PICKUPS)  # the partial and the unmarked run are not collected
+    text = tool.congestion_markdown(kpis, "manhattan", tmp_path / "absent.json",
+                                    tool.kept_discussion(tmp_path / "absent.md"))
+    pickups = np.array(PICKUPS["estimate", "table3_4_power_of_10"])
+    cells = row(text, "power-of-10")  # the first power-of-10 row is Table 3's pickup table
+    assert cells == ["power-of-10", "8.12", "8.50 ± 0.50",
+                     f"{pickups.mean():.2f} ± {pickups.std(ddof=1):.2f}", "10.20 ± 0.20",
+                     "-2.30 *"]  # Welch's t-test tells network from estimate apart
+    assert row(text, "closest available")[2:] == ["3.50 ± 0.50", "6.20 ± 0.20", "not run", "–"]
+    assert "| power-of-5 | 7.20 | not run | not run | not run | – |" in text
+    # teleport runs have no drive to a charger in the fabricated KPIs: undefined, not missing
+    to_charger = text.split("**to charger min**")[1]
+    assert row(to_charger, "power-of-10")[2:4] == ["n/a", "9.00 ± 1.00"]
+    assert "4 h from 2024-05-01 16:00:00, 210 EVs, 7 stations × 4 posts" in text
+    assert "traffic profile: profile P" in text
+    assert "**SUMO, network dispatch**: SUMO" in text
+    # power-of-10 vs closest available: the same service in every seed, so no difference
+    conclusion = next(line for line in text.splitlines()
+                      if "power-of-10 serves more than closest available" in line)
+    assert conclusion.endswith("| service % | +2.64 | +0.00 | +0.00 | – |")
+
+
+def test_discussion_is_kept_and_tables_rewritten(runs_dir, tmp_path):
+    doc = tmp_path / "congestion-results.md"
+    doc.write_text(f"old tables\n{tool.DISCUSSION_START}\nMy reading of the numbers.\n"
+                   f"{tool.DISCUSSION_END}\nold tail\n")
+    kpis = tool.collect_congestion(runs_dir, seeds=3)
+    text = tool.congestion_markdown(kpis, "manhattan", tmp_path / "absent.json",
+                                    tool.kept_discussion(doc))
+    assert "My reading of the numbers." in text
+    assert "old tables" not in text and "old tail" not in text
+
+
+def test_one_column_of_two_scales_is_an_error(runs_dir):
+    fabricated_run(runs_dir / "table4_5_power_of_5-teleport-seed=1", "teleport",
+                   "table4_5_power_of_5", 5.0, 1, duration_h=24.0)
+    with pytest.raises(SystemExit, match="several scales"):
+        tool.scale_lines(tool.collect_congestion(runs_dir, seeds=3))
+
+
+def test_eta_cost_section(tmp_path):
+    record = {"command": "c", "scenario": "table4_3_power_of_1.1", "seed": 1, "settings": "s",
+              "measured": "2026-12-15 01:50", "load_before": 6.0, "load_after": 7.0,
+              "runs": {"estimate": {"avg_pickup_time_min": 4.0, "p90_pickup_time_min": 8.0,
+                                    "service_level": 99.0, "cpu_s": 40.0, "wall_s": 100.0},
+                       "network": {"avg_pickup_time_min": 3.0, "p90_pickup_time_min": 6.0,
+                                   "service_level": 99.5, "cpu_s": 50.0, "wall_s": 120.0}}}
+    (tmp_path / "eta_cost.json").write_text(json.dumps(record))
+    text = "\n".join(tool.eta_cost_lines(tmp_path / "eta_cost.json"))
+    assert "| network | 3.00 | 6.00 | 99.50 | 50.0 | 120.0 |" in text
+    assert "mean pickup 0.750, CPU 1.25×" in text
+
+
+def test_plan_validates_and_scales_the_paper(tmp_path):
+    scale = tool.Scale()
+    names = list(tool.PAPER)
+    for column in ("teleport", "estimate"):
+        runs = plan_batch(tool.write_plan(tmp_path, column, names, 3, scale, "manhattan"))
+        assert len(runs) == 36
+        assert {r.name for r in runs} == {f"{n}-{column}-seed={s}" for n in names
+                                          for s in (1, 2, 3)}
+        by_name = {r.name: r for r in runs}
+        for name, fleet, chargers in [("table3_2_closest", 210, 7),
+                                      ("table4_2_closest", 210, 27)]:
+            spec = by_name[f"{name}-{column}-seed=2"]
+            scenario = load_scenario(spec.scenario, spec.overrides)
+            assert (scenario.fleet.size, scenario.chargers.count, scenario.seed) == (
+                fleet, chargers, 2)
+            assert scenario.demand.trips_per_day == pytest.approx(7513.9)
+            assert scenario.demand.manhattan_only and scenario.duration_h == 4.0
+            assert scenario.travel.model == ("teleport" if column == "teleport" else "sumo")
+            assert scenario.preset == "paper"
+    network = tool.write_plan(tmp_path, "network", names[:1], 3, scale, "manhattan")
+    if "matching.eta" in {key for key, _, _ in fields_table()}:
+        spec = plan_batch(network)[0]
+        assert load_scenario(spec.scenario, spec.overrides).matching.eta == "network"
+    else:  # before network ETAs exist the column's plan is refused, naming the key
+        with pytest.raises(EvsumoError, match="matching.eta"):
+            plan_batch(network)

@@ -28,7 +28,8 @@ def fabricated_run(folder, column, scenario, pickup, seed, duration_h=4.0, parti
     folder.mkdir(parents=True)
     kpis = {"partial": partial, "avg_pickup_time_min": pickup, "service_level": 90.0 + seed,
             "workload_served": 88.0, "avg_time_to_charger_min": None if column == "teleport"
-            else 7.0 + seed, "traffic_profile": "" if column == "teleport" else "profile P"}
+            else 7.0 + seed, "traffic_profile": "" if column == "teleport"
+            else "/somewhere/evsumo/networks/manhattan/traffic.toml (per local hour)"}
     (folder / "kpis.json").write_text(json.dumps(kpis))
     (folder / "done").write_text(json.dumps({"wall_s": 10.0 * seed}))
     travel = ({"model": "teleport", "correction_factor": 1.38, "speed_mph": 11.21}
@@ -78,7 +79,7 @@ def test_document_from_run_folders(runs_dir, tmp_path):
     to_charger = text.split("**to charger min**")[1]
     assert row(to_charger, "power-of-10")[2:4] == ["n/a", "9.00 ± 1.00"]
     assert "4 h from 2024-05-01 16:00:00, 210 EVs, 7 stations × 4 posts" in text
-    assert "traffic profile: profile P" in text
+    assert "traffic profile: networks/manhattan/traffic.toml (per local hour)." in text
     assert "**SUMO, network dispatch**: SUMO" in text
     # power-of-10 vs closest available: the same service in every seed, so no difference
     conclusion = next(line for line in text.splitlines()
@@ -111,7 +112,7 @@ def test_eta_cost_section(tmp_path):
                                     "service_level": 99.0, "cpu_s": 40.0, "wall_s": 100.0},
                        "network": {"avg_pickup_time_min": 3.0, "p90_pickup_time_min": 6.0,
                                    "service_level": 99.5, "cpu_s": 50.0, "wall_s": 120.0}}}
-    (tmp_path / "eta_cost.json").write_text(json.dumps(record))
+    (tmp_path / "eta_cost.json").write_text(json.dumps([record]))
     text = "\n".join(tool.eta_cost_lines(tmp_path / "eta_cost.json"))
     assert "| network | 3.00 | 6.00 | 99.50 | 50.0 | 120.0 |" in text
     assert "mean pickup 0.750, CPU 1.25×" in text

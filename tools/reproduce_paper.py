@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -356,6 +357,11 @@ def _difference(a: np.ndarray, b: np.ndarray) -> str:
     return f"{diff:+.2f}" + (" *" if p < 0.05 else "")
 
 
+def _relative(text: str) -> str:
+    """``text`` with a path into the project (``.../networks/NAME/traffic.toml``) made relative."""
+    return re.sub(r"\S*/(networks/)", r"\1", text)
+
+
 def scale_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
     """What the runs were, read from their scenario files: the scale, per column the travel
     model, the traffic profile, runs and wall time. An error if one column mixes scales."""
@@ -377,7 +383,8 @@ def scale_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
             travel = (f"SUMO {first.get('sumo.mode')} on `{first.get('sumo.net')}`, "
                       f"matching.eta = {first.get('matching.eta', 'estimate')!r}, "
                       f"charging.eta = {first.get('charging.eta', 'estimate')!r}")
-            profiles = sorted({r["kpis"].get("traffic_profile") or "none" for r in runs})
+            profiles = sorted({_relative(r["kpis"].get("traffic_profile") or "none")
+                               for r in runs})
             travel += "; traffic profile: " + " / ".join(profiles)
         else:
             travel = (f"teleport, Haversine × {first.get('travel.correction_factor')} at "
@@ -439,28 +446,29 @@ def conclusion_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
 
 
 def eta_cost_lines(path: Path) -> list[str]:
-    """The network-vs-estimate measurement of ``--eta-cost`` (``eta_cost.json``), if made."""
+    """The network-vs-estimate measurements of ``--eta-cost`` (``eta_cost.json``), if made."""
     if not path.exists():
-        return ["Not measured yet (`--eta-cost SCENARIO` writes it)."]
-    cost = json.loads(path.read_text())
-    lines = [f"`{cost['command']}`: {cost['scenario']}, seed {cost['seed']}, "
-             f"{cost['settings']}; measured {cost['measured']} (UTC) on this machine, load average "
-             f"{cost['load_before']:.1f} before and {cost['load_after']:.1f} after; CPU seconds "
-             "of the child process (SUMO runs inside it through libsumo).", "",
-             "| dispatch | mean pickup min | p90 pickup min | service % | CPU s | wall s |",
-             "|---|---|---|---|---|---|"]
-    for eta in ("estimate", "network"):
-        r = cost["runs"].get(eta)
-        if r is None:
-            lines.append(f"| {eta} | not run | | | | |")
-            continue
-        lines.append(f"| {eta} | {r['avg_pickup_time_min']:.2f} | {r['p90_pickup_time_min']:.2f} "
-                     f"| {r['service_level']:.2f} | {r['cpu_s']:.1f} | {r['wall_s']:.1f} |")
-    if all(e in cost["runs"] for e in ("estimate", "network")):
-        est, net = cost["runs"]["estimate"], cost["runs"]["network"]
-        lines += ["", f"Network / estimate: mean pickup "
-                      f"{net['avg_pickup_time_min'] / est['avg_pickup_time_min']:.3f}, "
-                      f"CPU {net['cpu_s'] / est['cpu_s']:.2f}×."]
+        return ["Not measured yet (`--eta-cost SCENARIO` measures it)."]
+    lines = []
+    for cost in json.loads(path.read_text()):
+        lines += [f"`{cost['command']}`: {cost['scenario']}, seed {cost['seed']}, "
+                  f"{cost['settings']}; measured {cost['measured']} (UTC) on this machine, load "
+                  f"average {cost['load_before']:.1f} before and {cost['load_after']:.1f} after; "
+                  "CPU seconds of the child process (SUMO runs inside it through libsumo).", "",
+                  "| dispatch | mean pickup min | p90 pickup min | service % | CPU s | wall s |",
+                  "|---|---|---|---|---|---|"]
+        for eta in ("estimate", "network"):
+            r = cost["runs"].get(eta)
+            lines.append(f"| {eta} | not run | | | | |" if r is None else
+                         f"| {eta} | {r['avg_pickup_time_min']:.2f} | "
+                         f"{r['p90_pickup_time_min']:.2f} | {r['service_level']:.2f} | "
+                         f"{r['cpu_s']:.1f} | {r['wall_s']:.1f} |")
+        if all(e in cost["runs"] for e in ("estimate", "network")):
+            est, net = cost["runs"]["estimate"], cost["runs"]["network"]
+            lines.append(f"\nNetwork / estimate: mean pickup "
+                         f"{net['avg_pickup_time_min'] / est['avg_pickup_time_min']:.3f}, "
+                         f"CPU {net['cpu_s'] / est['cpu_s']:.2f}×.")
+        lines.append("")
     return lines
 
 
@@ -544,7 +552,7 @@ def measure_eta_cost(out: Path, name: str, scale: Scale, net: str, seed: int = 1
     from evsumo.batch.plan import toml_value
 
     for eta in ("estimate", "network"):
-        folder = out / "eta_cost" / eta
+        folder = out / "eta_cost" / f"{name}-{scale.fraction:g}-{scale.hours:g}h-{eta}"
         sets = settings | column_settings(eta, net) | {"seed": seed}
         cmd = [sys.executable, "-m", "evsumo", "run", str(base), "-q", "--out", str(folder),
                "--overwrite"]
@@ -564,7 +572,11 @@ def measure_eta_cost(out: Path, name: str, scale: Scale, net: str, seed: int = 1
             "wall_s": wall, **{k: kpis[k] for k in ("avg_pickup_time_min", "p90_pickup_time_min",
                                                      "service_level")}}
     record["load_after"] = os.getloadavg()[0]
-    (out / "eta_cost.json").write_text(json.dumps(record, indent=2) + "\n")
+    path = out / "eta_cost.json"
+    earlier = json.loads(path.read_text()) if path.exists() else []
+    same = [(r["scenario"], r["settings"]) for r in earlier]
+    kept = [r for r, key in zip(earlier, same, strict=True) if key != (name, record["settings"])]
+    path.write_text(json.dumps([*kept, record], indent=2) + "\n")
 
 
 def congestion_main(args: argparse.Namespace) -> int:

@@ -21,6 +21,10 @@ PICKUPS = {  # (column, scenario) -> pickup minutes of seeds 1..3
     ("estimate", "table3_1_closest_available"): [6.0, 6.2, 6.4],
     ("estimate", "table3_4_power_of_10"): [12.0, 12.5, 13.0],
     ("network", "table3_4_power_of_10"): [10.0, 10.2, 10.4],
+    ("teleport", "table4_5_power_of_5"): [8.0, 8.2, 8.4],
+    ("teleport", "table4_2_closest"): [6.0, 6.1, 6.2],
+    ("estimate", "table4_5_power_of_5"): [5.0, 5.1, 5.2],
+    ("estimate", "table4_2_closest"): [7.0, 7.2, 7.4],
 }
 
 
@@ -51,9 +55,9 @@ def runs_dir(tmp_path):
     # not finished: a killed run (partial) and one without its done marker
     fabricated_run(runs / "table4_1_closest_available-estimate-seed=1", "estimate",
                    "table4_1_closest_available", 99.0, 1, partial=True)
-    fabricated_run(runs / "table4_2_closest-estimate-seed=1", "estimate", "table4_2_closest",
-                   99.0, 1)
-    (runs / "table4_2_closest-estimate-seed=1" / "done").unlink()
+    fabricated_run(runs / "table4_3_power_of_1.1-estimate-seed=1", "estimate",
+                   "table4_3_power_of_1.1", 99.0, 1)
+    (runs / "table4_3_power_of_1.1-estimate-seed=1" / "done").unlink()
     return runs
 
 
@@ -84,7 +88,14 @@ def test_document_from_run_folders(runs_dir, tmp_path):
     # power-of-10 vs closest available: the same service in every seed, so no difference
     conclusion = next(line for line in text.splitlines()
                       if "power-of-10 serves more than closest available" in line)
-    assert conclusion.endswith("| service % | +2.64 | +0.00 | +0.00 | – |")
+    assert conclusion.endswith("| service % | +2.64 | +0.00 (not told apart) | "
+                               "+0.00 (not told apart) | – |")
+    # closest has no runs: nothing to compare
+    pickups_row = next(line for line in text.splitlines() if "shorter pickups" in line)
+    assert pickups_row.endswith("| pickup min | -2.94 | – | – | – |")
+    # power-of-5 minus closest pickups: +2.10 in teleport as in the paper, -2.10 in SUMO
+    pickups_row = next(line for line in text.splitlines() if "has longer pickups" in line)
+    assert pickups_row.endswith("| pickup min | +1.56 | +2.10 * (holds) | -2.10 * (reversed) | – |")
 
 
 def test_discussion_is_kept_and_tables_rewritten(runs_dir, tmp_path):
@@ -99,8 +110,8 @@ def test_discussion_is_kept_and_tables_rewritten(runs_dir, tmp_path):
 
 
 def test_one_column_of_two_scales_is_an_error(runs_dir):
-    fabricated_run(runs_dir / "table4_5_power_of_5-teleport-seed=1", "teleport",
-                   "table4_5_power_of_5", 5.0, 1, duration_h=24.0)
+    fabricated_run(runs_dir / "table4_4_power_of_3-teleport-seed=1", "teleport",
+                   "table4_4_power_of_3", 5.0, 1, duration_h=24.0)
     with pytest.raises(SystemExit, match="several scales"):
         tool.scale_lines(tool.collect_congestion(runs_dir, seeds=3))
 

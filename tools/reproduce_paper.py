@@ -344,17 +344,30 @@ def _mean_std(runs: list[dict], key: str) -> str:
     return f"{values.mean():.2f}{spread}"
 
 
+def _told_apart(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether Welch's t-test tells the seeds of ``a`` and ``b`` apart at 5% (2+ seeds each)."""
+    if a.size < 2 or b.size < 2:
+        return False
+    if np.allclose(a, a[0]) and np.allclose(b, b[0]):
+        return bool(a[0] != b[0])
+    return bool(stats.ttest_ind(a, b, equal_var=False).pvalue < 0.05)
+
+
 def _difference(a: np.ndarray, b: np.ndarray) -> str:
-    """Mean of ``a`` minus mean of ``b``, with Welch's t-test at 5% when both have 2+ seeds."""
+    """Mean of ``a`` minus mean of ``b``, starred when the seeds tell them apart."""
     if not a.size or not b.size:
         return "–"
-    diff = a.mean() - b.mean()
-    if a.size < 2 or b.size < 2:
-        return f"{diff:+.2f}"
-    if np.allclose(a, a[0]) and np.allclose(b, b[0]):
-        return f"{diff:+.2f}" + ("" if diff == 0 else " *")
-    p = stats.ttest_ind(a, b, equal_var=False).pvalue
-    return f"{diff:+.2f}" + (" *" if p < 0.05 else "")
+    return f"{a.mean() - b.mean():+.2f}" + (" *" if _told_apart(a, b) else "")
+
+
+def _verdict(a: np.ndarray, b: np.ndarray, paper: float) -> str:
+    """``_difference`` of A and B, and whether it agrees with the paper's difference."""
+    text = _difference(a, b)
+    if text == "–":
+        return text
+    if not _told_apart(a, b):
+        return f"{text} (not told apart)"
+    return f"{text} ({'holds' if np.sign(a.mean() - b.mean()) == np.sign(paper) else 'reversed'})"
 
 
 def _relative(text: str) -> str:
@@ -380,7 +393,9 @@ def scale_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
         first = runs[0]["scenario"]
         travel = first.get("travel.model")
         if travel == "sumo":
+            routing = " / ".join(sorted({str(r["scenario"].get("sumo.routing")) for r in runs}))
             travel = (f"SUMO {first.get('sumo.mode')} on `{first.get('sumo.net')}`, "
+                      f"sumo.routing = {routing!r}, "
                       f"matching.eta = {first.get('matching.eta', 'estimate')!r}, "
                       f"charging.eta = {first.get('charging.eta', 'estimate')!r}")
             profiles = sorted({_relative(r["kpis"].get("traffic_profile") or "none")
@@ -439,8 +454,8 @@ def conclusion_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
         paper = PAPER[a][2][index] - PAPER[b][2][index]
         cells = [f"Table {table}: {text} (A = {PAPER[a][1]}, B = {PAPER[b][1]})", labels[key],
                  f"{paper:+.2f}"]
-        cells += [_difference(_values(kpis.get((c, a), []), key),
-                              _values(kpis.get((c, b), []), key)) for c in COLUMNS]
+        cells += [_verdict(_values(kpis.get((c, a), []), key),
+                           _values(kpis.get((c, b), []), key), paper) for c in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -521,8 +536,9 @@ def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_c
         *congestion_tables(kpis),
         "## The paper's conclusions, column by column",
         "",
-        "Difference of the means A − B in each column (`*`: Welch's t-test at 5% over the seeds; "
-        "without `*` the two policies cannot be told apart at this number of seeds).",
+        "Difference of the means A − B in each column. *holds*: the seeds tell A and B apart "
+        "(Welch's t-test at 5%) and the difference has the paper's sign; *reversed*: told apart, "
+        "the other sign; *not told apart*: no conclusion at this number of seeds.",
         "",
         *conclusion_lines(kpis),
         "",

@@ -199,6 +199,8 @@ CONCLUSIONS = [
      "few chargers: adaptive d serves more than closest available"),
     ("3", "table3_6_power_of_10_night", "table3_4_power_of_10", "avg_time_to_charger_min",
      "night charging shortens the drive to a charger"),
+    ("3", "table3_6_power_of_10_night", "table3_4_power_of_10", "avg_pickup_time_min",
+     "night charging shortens pickups"),
     ("3", "table3_6_power_of_10_night", "table3_7_power_of_10_night_no_interrupt",
      "service_level", "interrupting charges serves more"),
     ("4", "table4_5_power_of_5", "table4_1_closest_available", "service_level",

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import gc
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import pandas as pd
@@ -20,6 +21,7 @@ import simpy
 
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.domain.states import CarState, ChargerState, TripState
+from evsumo.engine.eta import charging_eta, matching_eta
 from evsumo.policies.charging import available_chargers
 from evsumo.policies.protocols import AvailableSet, Candidates, ChargerChoice, Selector, Threshold
 from evsumo.travel.base import TravelModel
@@ -93,6 +95,9 @@ class Simulation:
         self._max_pickup_s = cap * 60.0 if cap > 0 else None
         # charging.snapshot: cars this arrival's charging decision sent (matching sees them idle)
         self._sent_now: list[int] | None = [] if scenario.charging.snapshot else None
+        # matching.eta / charging.eta = "network": re-rankers over the travel model's ETAs
+        self._match_eta = matching_eta(scenario, travel, self.counters)
+        self._charge_eta = charging_eta(scenario, travel, self.counters)
 
     # -- bookkeeping -------------------------------------------------------------------
     def _set_state(self, car: int, state: int, trip: int = -1, charger: int = -1) -> None:
@@ -174,27 +179,39 @@ class Simulation:
             lat, lon, soc = self._positions_now(cars)
             pickup_mi, pickup_s = self.travel.estimate(lat, lon, d.pickup_lat[trip],
                                                        d.pickup_lon[trip])
-            # enough energy for pickup + trip + reserve, keeping min_soc
-            spare_kwh = soc * f.battery_kwh - pickup_mi * f.kwh_per_mi
-            need_kwh = (d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi + self._min_kwh
-            feasible = spare_kwh >= need_kwh
-            if self._max_pickup_s is not None:
-                feasible &= pickup_s <= self._max_pickup_s
-            cand = Candidates(cars, pickup_mi, pickup_s, soc, feasible)
+            cand = Candidates(cars, pickup_mi, pickup_s, soc,
+                              self._feasible(trip, pickup_mi, pickup_s, soc))
+            if self._match_eta is not None:
+                cand = self._match_eta.candidates(cand, lat, lon, d.pickup_lat[trip],
+                                                  d.pickup_lon[trip], partial(self._feasible, trip))
             i = self.policies.selector.select(cand)
-            chosen = int(cars[i]) if i >= 0 else -1
+            chosen = int(cand.car[i]) if i >= 0 else -1
         self.policies.selector.after_arrival(f, self.env.now, chosen >= 0)
         if chosen < 0:
             if cars.size == 0:
                 self._trip_state(trip, TripState.UNAVAILABLE)
                 reason = "no_car"
-            elif self._max_pickup_s is not None and pickup_s.min() > self._max_pickup_s:
-                reason = "pickup_over_max"       # every available car is too far
+            elif self._max_pickup_s is not None and cand.pickup_s.min() > self._max_pickup_s:
+                reason = "pickup_over_max"       # every available car (candidate) is too far
             else:
                 reason = "no_feasible_car"
             self._trip_state(trip, TripState.RENEGED, reason=reason)
             return
         self.start_trip(chosen, trip)
+        if self._match_eta is not None:
+            self._match_eta.label(f.leg[chosen], i)
+
+    def _feasible(self, trip: int, pickup_mi: np.ndarray, pickup_s: np.ndarray,
+                  soc: np.ndarray) -> np.ndarray:
+        """Cars that can serve ``trip``: enough energy for pickup + trip + reserve, keeping
+        min_soc, and a pickup within matching.max_pickup_min."""
+        f, d = self.fleet, self.demand
+        spare_kwh = soc * f.battery_kwh - pickup_mi * f.kwh_per_mi
+        need_kwh = (d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi + self._min_kwh
+        feasible = spare_kwh >= need_kwh
+        if self._max_pickup_s is not None:
+            feasible &= pickup_s <= self._max_pickup_s
+        return feasible
 
     def _positions_now(self, cars: np.ndarray):
         """Position and SoC of candidate cars now; cars driving to a charger are mid-leg, and
@@ -303,12 +320,16 @@ class Simulation:
             take = int(min(cars.size, (ch.posts - ch.occupancy)[available].sum() + 1)
                        if per_car else cars.size)
             batch, cars = cars[:take], cars[take:]
-            choice = self.policies.charger_choice.choose(f.lat[batch], f.lon[batch], ch,
-                                                         available)
-            sent = choice >= 0
-            batch, choice = batch[sent], choice[sent]
-            miles, _ = self.travel.estimate(f.lat[batch], f.lon[batch], ch.lat[choice],
-                                            ch.lon[choice])
+            if self._charge_eta is None:
+                choice = self.policies.charger_choice.choose(f.lat[batch], f.lon[batch], ch,
+                                                             available)
+                sent = choice >= 0
+                batch, choice = batch[sent], choice[sent]
+                miles, _ = self.travel.estimate(f.lat[batch], f.lon[batch], ch.lat[choice],
+                                                ch.lon[choice])
+            else:
+                batch, choice, miles = self._charge_eta.choose(batch, f, ch, available,
+                                                               self.policies.charger_choice)
             forced = miles * f.kwh_per_mi > f.soc[batch] * f.battery_kwh
             if np.count_nonzero(forced):
                 choice[forced] = self._nearest_reachable(batch[forced])
@@ -329,8 +350,11 @@ class Simulation:
         """For cars that cannot reach any available station: the nearest station if they can
         reach it (they queue there, whatever the alpha rule says), else -1 (stranded)."""
         f, ch = self.fleet, self.chargers
-        idx = ch.nearest(f.lat[cars], f.lon[cars], k=1)[0][:, 0]
-        miles, _ = self.travel.estimate(f.lat[cars], f.lon[cars], ch.lat[idx], ch.lon[idx])
+        if self._charge_eta is not None:
+            idx, miles = self._charge_eta.nearest(cars)
+        else:
+            idx = ch.nearest(f.lat[cars], f.lon[cars], k=1)[0][:, 0]
+            miles, _ = self.travel.estimate(f.lat[cars], f.lon[cars], ch.lat[idx], ch.lon[idx])
         ok = miles * f.kwh_per_mi <= f.soc[cars] * f.battery_kwh
         self._stranded[cars[~ok]] = True
         self.counters["stranded_cars"] += int((~ok).sum())

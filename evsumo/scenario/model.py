@@ -69,6 +69,7 @@ MAX_FLEET = 1_000_000
 MAX_STATIONS = 100_000
 MAX_POSTS = 1_000
 MAX_DURATION_H = 8784.0  # a leap year
+MAX_ETA_CANDIDATES = 1_000   # network ETAs per request or per car sent to charge
 
 MANHATTAN_BOUNDS = (40.70, 40.88, -74.02, -73.91)
 
@@ -133,6 +134,13 @@ class MatchingSection:
     min_soc: float = _f(0.0, "SoC that must remain after the trip and the reserve", FRACTION)
     max_pickup_min: float = _f(0.0, "a car whose estimated pickup takes longer than this many "
                                "minutes is not matched (0: no limit)", NON_NEGATIVE)
+    eta: str = _f("estimate", "pickup times that rank cars: estimate (the travel model's cheap "
+                  "estimate) or network (the nearest candidates re-ranked by their travel time "
+                  "over the network now; docs/model.md, Network ETAs)",
+                  choices=("estimate", "network"))
+    eta_candidates: int = _f(10, "eta = 'network': cars re-ranked per request, the nearest by "
+                             "the estimate and the nearest feasible ones (at least ceil(d) "
+                             "with power_of_d)", within(1, MAX_ETA_CANDIDATES))
 
 
 @dataclass(frozen=True)
@@ -160,6 +168,13 @@ class ChargingSection:
     interruption: bool = _f(True, "a dispatched car may leave a charger queue, a charge or a "
                             "drive to a charger (off: only idle cars are dispatched)")
     target_soc: float = _f(1.0, "charge up to this SoC unless interrupted", FRACTION)
+    eta: str = _f("estimate", "distances that rank stations: estimate (the ranking geometry and "
+                  "the travel model's estimate) or network (the nearest stations re-ranked by "
+                  "their travel time over the network now; docs/model.md, Network ETAs)",
+                  choices=("estimate", "network"))
+    eta_candidates: int = _f(5, "eta = 'network': stations re-ranked per car sent, the nearest "
+                             "and the nearest available ones (at least charger_d with "
+                             "power_of_d)", within(1, MAX_ETA_CANDIDATES))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,254 @@
+"""Network ETAs for dispatch (``matching.eta`` / ``charging.eta = "network"``).
+
+The cheap estimate picks a bounded set of candidates; the travel model's network times
+(:meth:`~evsumo.travel.base.TravelModel.eta_to`, :meth:`~evsumo.travel.base.TravelModel.eta_from`)
+re-rank them; the unchanged policies then choose among them:
+
+* matching: the candidates of a request are the ``k`` cars nearest the pickup by the estimate and
+  the ``k`` nearest of those feasible by the estimate; the selector gets their
+  :class:`~evsumo.policies.protocols.Candidates` with network pickup miles and seconds (so its
+  "closest" is "arrives first"), and feasibility and the pickup cap are computed on those;
+* charging: the stations of a car sent to charge are the ``k`` nearest by the ranking geometry
+  and the ``k`` nearest available ones; the charger choice gets them as a
+  :class:`~evsumo.domain.fleet.Chargers` whose ranking geometry is their network time from the
+  car, and the reach checks use their network miles.
+
+Where the network times of a request's candidates are the estimate itself (teleport mode: the
+seam's default), nothing changes but the counters. docs/model.md, "Network ETAs", has the rule.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from evsumo.domain.fleet import Chargers, Fleet
+from evsumo.geo import to_local_xy_mi
+from evsumo.policies.protocols import Candidates, ChargerChoice
+from evsumo.travel.base import Leg, TravelModel
+
+#: ``feasible(pickup_mi, pickup_s, soc)``: the matching rule (energy and pickup cap) of a request
+Feasibility = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def _count(counters: dict, key: str, n: int = 1) -> None:
+    counters[key] = counters.get(key, 0) + n
+
+
+def _floats(values, shape: tuple[int, ...]) -> np.ndarray:
+    """``values`` (an array or a number) as a float array of ``shape``."""
+    a = np.asarray(values, float)
+    return a if a.shape == shape else np.broadcast_to(a, shape)
+
+
+def matching_eta(scenario, travel: TravelModel, counters: dict) -> MatchingEta | None:
+    """The re-ranker of ``matching.eta = "network"`` (None for ``"estimate"``); power-of-d
+    re-ranks at least its ``ceil(d)`` nearest cars."""
+    m = scenario.matching
+    if m.eta != "network":
+        return None
+    k = max(m.eta_candidates, math.ceil(m.d)) if m.policy == "power_of_d" else m.eta_candidates
+    return MatchingEta(travel, k, counters)
+
+
+def charging_eta(scenario, travel: TravelModel, counters: dict) -> ChargingEta | None:
+    """The re-ranker of ``charging.eta = "network"`` (None for ``"estimate"``); the power-of-d
+    charger choice re-ranks at least its ``charger_d`` nearest stations."""
+    c = scenario.charging
+    if c.eta != "network":
+        return None
+    k = (max(c.eta_candidates, c.charger_d) if c.charger_choice == "power_of_d"
+         else c.eta_candidates)
+    return ChargingEta(travel, k, counters)
+
+
+class MatchingEta:
+    """Re-ranks the candidates of each request by their network pickup time."""
+
+    def __init__(self, travel: TravelModel, k: int, counters: dict):
+        self.travel = travel
+        self.k = k
+        self.counters = counters
+        self._last: Candidates | None = None
+        self._differs = np.zeros(0, bool)   # per candidate of the last request: network ≠ estimate
+
+    def candidates(self, cand: Candidates, lat: np.ndarray, lon: np.ndarray, dest_lat: float,
+                   dest_lon: float, feasible: Feasibility) -> Candidates:
+        """The network :class:`Candidates` of a request from its estimated ones (``lat``,
+        ``lon``: where each of ``cand.car`` is now); cars left out are farther by the estimate
+        than ``k`` cars and than ``k`` cars feasible by the estimate. ``cand`` itself when the
+        network times of the cars timed are their estimates."""
+        pick = self._picked(cand)
+        cars = cand.car[pick]
+        miles, seconds = self.travel.eta_to(cars, lat[pick], lon[pick], dest_lat, dest_lon)
+        miles, seconds = _floats(miles, cars.shape), _floats(seconds, cars.shape)
+        _count(self.counters, "eta_match_requests")
+        _count(self.counters, "eta_match_cars", len(cars))
+        self._differs = (miles != cand.pickup_mi[pick]) | (seconds != cand.pickup_s[pick])
+        if not self._differs.any():
+            self._last = None
+            return cand       # the network's times are the estimate's: nothing to re-rank
+        soc = cand.soc[pick]
+        net = Candidates(cars, miles, seconds, soc, feasible(miles, seconds, soc))
+        self._last = net
+        if net.car[net.nearest(1)[0]] != cand.car[cand.nearest(1)[0]]:
+            _count(self.counters, "eta_match_first_changed")
+        return net
+
+    def _picked(self, cand: Candidates) -> np.ndarray:
+        """Indices into ``cand`` of the cars to time over the network, in ``cand``'s order."""
+        if len(cand.car) <= self.k:
+            return np.arange(len(cand.car))
+        nearest = cand.nearest(self.k)
+        ok = np.flatnonzero(cand.feasible)
+        if ok.size > self.k:
+            feasible = Candidates(cand.car[ok], cand.pickup_mi[ok], cand.pickup_s[ok],
+                                  cand.soc[ok], cand.feasible[ok])
+            ok = ok[feasible.nearest(self.k)]
+        return np.union1d(nearest, ok)
+
+    def label(self, leg: Leg, index: int) -> None:
+        """Give the pickup ``leg`` of candidate ``index`` of the last request its network ETA as
+        its estimate (the legs table's ``estimate_mi``/``estimate_s``), where it differs from
+        the travel model's estimate."""
+        if self._last is not None and self._differs[index]:
+            leg.estimate_mi = float(self._last.pickup_mi[index])
+            leg.estimate_s = float(self._last.pickup_s[index])
+
+
+class StationPick(NamedTuple):
+    """Where the cars of one charging decision go: the cars sent, their stations, the network
+    miles to them."""
+
+    cars: np.ndarray
+    choice: np.ndarray
+    miles: np.ndarray
+
+
+class _View(NamedTuple):
+    """The stations one car's choice is made among, with their network and plane figures."""
+
+    idx: np.ndarray        # station indices, ascending
+    miles: np.ndarray      # network miles from the car
+    seconds: np.ndarray    # network seconds from the car
+    plane_mi: np.ndarray   # the ranking geometry's miles from the car
+    estimate_s: np.ndarray  # the travel model's estimated seconds from the car
+    as_estimated: bool     # the network times are the travel model's estimate
+
+
+class ChargingEta:
+    """Re-ranks the stations of each car sent to charge by their network time from it."""
+
+    def __init__(self, travel: TravelModel, k: int, counters: dict):
+        self.travel = travel
+        self.k = k
+        self.counters = counters
+        self._views: dict[int, _View] = {}   # the cars of the last decision
+
+    def choose(self, cars: np.ndarray, fleet: Fleet, chargers: Chargers, available: np.ndarray,
+               policy: ChargerChoice) -> StationPick:
+        """The charger choice of ``policy`` for each of ``cars`` among its stations ranked by
+        network time; those it sends nowhere are left out."""
+        lat, lon = fleet.lat[cars], fleet.lon[cars]
+        views = self._timed(cars, lat, lon, chargers, available)
+        self._views = dict(zip(cars.tolist(), views, strict=True))
+        plain = np.array([v.as_estimated for v in views], bool)
+        choice = np.full(len(cars), -1)
+        if plain.any():   # nothing new: the policy ranks these cars on its own geometry
+            choice[plain] = policy.choose(lat[plain], lon[plain], chargers, available)
+        for i in np.flatnonzero(~plain).tolist():
+            view, one = views[i], slice(i, i + 1)
+            if view.idx.size:
+                ranked = _ranked_stations(chargers, view, lat[one], lon[one])
+                j = int(policy.choose(lat[one], lon[one], ranked, available[view.idx])[0])
+                choice[i] = view.idx[j] if j >= 0 else -1
+        miles = np.full(len(cars), np.inf)
+        for i in np.flatnonzero(choice >= 0).tolist():
+            view, station = views[i], int(choice[i])
+            at = int(np.searchsorted(view.idx, station))
+            if at < view.idx.size and view.idx[at] == station:
+                miles[i] = view.miles[at]
+            else:    # a user policy chose a station outside the view
+                far, _ = self.travel.eta_from(int(cars[i]), float(lat[i]), float(lon[i]),
+                                              chargers.lat[[station]], chargers.lon[[station]])
+                miles[i] = float(np.asarray(far, float).reshape(-1)[0])
+        sent = choice >= 0
+        return StationPick(cars[sent], choice[sent], miles[sent])
+
+    def nearest(self, cars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For cars of the last decision: the station each reaches first (by the ranking
+        geometry when its network times are the estimate) and the network miles to it; -1 and
+        inf for a car that reaches none."""
+        idx = np.full(len(cars), -1)
+        miles = np.full(len(cars), np.inf)
+        for i, car in enumerate(cars.tolist()):
+            view = self._views[car]
+            if view.idx.size:
+                j = int(np.argmin(view.plane_mi if view.as_estimated else view.seconds))
+                idx[i], miles[i] = view.idx[j], view.miles[j]
+        return idx, miles
+
+    def _timed(self, cars: np.ndarray, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
+               available: np.ndarray) -> list[_View]:
+        """Per car, its ``k`` nearest stations and ``k`` nearest available ones, timed over the
+        network; a station the network cannot reach is left out."""
+        d = np.abs(to_local_xy_mi(lat, lon, chargers.lat_ref)[:, None, :] - chargers.xy)
+        plane = d.sum(axis=2) if chargers.p == 1 else np.hypot(d[..., 0], d[..., 1])
+        near = _nearest_per_row(plane, self.k)
+        free_plane = np.where(available, plane, np.inf)
+        free = _nearest_per_row(free_plane, self.k)
+        rows = [np.union1d(n, f[np.isfinite(free_plane[r, f])])
+                for r, (n, f) in enumerate(zip(near, free, strict=True))]
+        flat = np.concatenate(rows)
+        at = np.repeat(np.arange(len(cars)), [len(r) for r in rows])
+        est_mi, est_s = (_floats(v, flat.shape) for v in
+                         self.travel.estimate(lat[at], lon[at], chargers.lat[flat],
+                                              chargers.lon[flat]))
+        _count(self.counters, "eta_charge_cars", len(cars))
+        _count(self.counters, "eta_charge_stations", len(flat))
+        views, start = [], 0
+        for r, idx in enumerate(rows):
+            miles, seconds = (_floats(v, idx.shape) for v in
+                              self.travel.eta_from(int(cars[r]), float(lat[r]), float(lon[r]),
+                                                   chargers.lat[idx], chargers.lon[idx]))
+            mine = slice(start, start + len(idx))
+            start += len(idx)
+            as_estimated = bool(np.array_equal(miles, est_mi[mine])
+                                and np.array_equal(seconds, est_s[mine]))
+            reach = np.isfinite(seconds) & np.isfinite(miles)
+            view = _View(idx[reach], miles[reach], seconds[reach], plane[r, idx][reach],
+                         est_s[mine][reach], as_estimated)
+            if (not as_estimated and view.idx.size
+                    and np.argmin(view.seconds) != np.argmin(view.plane_mi)):
+                _count(self.counters, "eta_charge_first_changed")
+            views.append(view)
+        return views
+
+
+def _nearest_per_row(plane: np.ndarray, k: int) -> np.ndarray:
+    """Per row of ``plane``, the columns of its ``k`` smallest values (all when fewer)."""
+    if plane.shape[1] <= k:
+        return np.broadcast_to(np.arange(plane.shape[1]), plane.shape)
+    return np.argpartition(plane, k - 1, axis=1)[:, :k]
+
+
+def _ranked_stations(chargers: Chargers, view: _View, lat: np.ndarray, lon: np.ndarray
+                     ) -> Chargers:
+    """The stations of ``view`` as a :class:`Chargers` (their sites, posts and occupancy) whose
+    ranking geometry puts each at its network time from the car at ``(lat, lon)``, in miles at
+    the estimate's speed: on a line east of the car, so every Minkowski p ranks them alike."""
+    idx = view.idx
+    estimated_s = view.estimate_s.sum()
+    mi_per_s = view.plane_mi.sum() / estimated_s if estimated_s > 0 else 1.0
+    ranked = Chargers(chargers.lat[idx], chargers.lon[idx], chargers.posts[idx],
+                      chargers.lat_ref, chargers.p)
+    ranked.occupancy[:] = chargers.occupancy[idx]
+    ranked.driving_to[:] = chargers.driving_to[idx]
+    ranked.queue = [chargers.queue[j] for j in idx.tolist()]
+    xy = to_local_xy_mi(lat, lon, chargers.lat_ref)[0]
+    ranked.xy = xy + np.c_[view.seconds * mi_per_s, np.zeros(idx.size)]
+    ranked.tree = type(chargers.tree)(ranked.xy)
+    return ranked

@@ -100,15 +100,14 @@ class MatchingEta:
 
     def _picked(self, cand: Candidates) -> np.ndarray:
         """Indices into ``cand`` of the cars to time over the network, in ``cand``'s order."""
-        if len(cand.car) <= self.k:
-            return np.arange(len(cand.car))
-        nearest = cand.nearest(self.k)
+        n = len(cand.car)
+        if n <= self.k:
+            return np.arange(n)
+        picked = np.zeros(n, bool)
+        picked[_smallest(cand.pickup_s, self.k)] = True
         ok = np.flatnonzero(cand.feasible)
-        if ok.size > self.k:
-            feasible = Candidates(cand.car[ok], cand.pickup_mi[ok], cand.pickup_s[ok],
-                                  cand.soc[ok], cand.feasible[ok])
-            ok = ok[feasible.nearest(self.k)]
-        return np.union1d(nearest, ok)
+        picked[ok if ok.size <= self.k else ok[_smallest(cand.pickup_s[ok], self.k)]] = True
+        return np.flatnonzero(picked)
 
     def label(self, leg: Leg, index: int) -> None:
         """Give the pickup ``leg`` of candidate ``index`` of the last request its network ETA as
@@ -136,7 +135,25 @@ class _View(NamedTuple):
     seconds: np.ndarray    # network seconds from the car
     plane_mi: np.ndarray   # the ranking geometry's miles from the car
     estimate_s: np.ndarray  # the travel model's estimated seconds from the car
-    as_estimated: bool     # the network times are the travel model's estimate
+
+
+class _Timed(NamedTuple):
+    """The stations of the cars of one charging decision, timed over the network: those of the
+    decision's ``i``-th car are entries ``offsets[i]:offsets[i + 1]`` of the other arrays."""
+
+    offsets: np.ndarray
+    idx: np.ndarray
+    miles: np.ndarray
+    seconds: np.ndarray
+    plane_mi: np.ndarray
+    estimate_s: np.ndarray
+    as_estimated: np.ndarray   # per car: its network times are the travel model's estimate
+
+    def view(self, i: int) -> _View:
+        """The stations of the ``i``-th car."""
+        at = slice(self.offsets[i], self.offsets[i + 1])
+        return _View(self.idx[at], self.miles[at], self.seconds[at], self.plane_mi[at],
+                     self.estimate_s[at])
 
 
 class ChargingEta:
@@ -146,28 +163,29 @@ class ChargingEta:
         self.travel = travel
         self.k = k
         self.counters = counters
-        self._views: dict[int, _View] = {}   # the cars of the last decision
+        self._timed: _Timed | None = None   # the stations of the last decision's cars
+        self._row: dict[int, int] = {}      # car -> its row in them
 
     def choose(self, cars: np.ndarray, fleet: Fleet, chargers: Chargers, available: np.ndarray,
                policy: ChargerChoice) -> StationPick:
         """The charger choice of ``policy`` for each of ``cars`` among its stations ranked by
         network time; those it sends nowhere are left out."""
         lat, lon = fleet.lat[cars], fleet.lon[cars]
-        views = self._timed(cars, lat, lon, chargers, available)
-        self._views = dict(zip(cars.tolist(), views, strict=True))
-        plain = np.array([v.as_estimated for v in views], bool)
+        timed = self._timed = self._time(cars, lat, lon, chargers, available)
+        self._row = dict(zip(cars.tolist(), range(len(cars)), strict=True))
+        plain = timed.as_estimated
         choice = np.full(len(cars), -1)
         if plain.any():   # nothing new: the policy ranks these cars on its own geometry
             choice[plain] = policy.choose(lat[plain], lon[plain], chargers, available)
         for i in np.flatnonzero(~plain).tolist():
-            view, one = views[i], slice(i, i + 1)
+            view, one = timed.view(i), slice(i, i + 1)
             if view.idx.size:
                 ranked = _ranked_stations(chargers, view, lat[one], lon[one])
                 j = int(policy.choose(lat[one], lon[one], ranked, available[view.idx])[0])
                 choice[i] = view.idx[j] if j >= 0 else -1
         miles = np.full(len(cars), np.inf)
         for i in np.flatnonzero(choice >= 0).tolist():
-            view, station = views[i], int(choice[i])
+            view, station = timed.view(i), int(choice[i])
             at = int(np.searchsorted(view.idx, station))
             if at < view.idx.size and view.idx[at] == station:
                 miles[i] = view.miles[at]
@@ -182,53 +200,70 @@ class ChargingEta:
         """For cars of the last decision: the station each reaches first (by the ranking
         geometry when its network times are the estimate) and the network miles to it; -1 and
         inf for a car that reaches none."""
+        timed = self._timed
+        assert timed is not None, "nearest() follows choose()"
         idx = np.full(len(cars), -1)
         miles = np.full(len(cars), np.inf)
         for i, car in enumerate(cars.tolist()):
-            view = self._views[car]
+            row = self._row[car]
+            view = timed.view(row)
             if view.idx.size:
-                j = int(np.argmin(view.plane_mi if view.as_estimated else view.seconds))
+                j = int(np.argmin(view.plane_mi if timed.as_estimated[row] else view.seconds))
                 idx[i], miles[i] = view.idx[j], view.miles[j]
         return idx, miles
 
-    def _timed(self, cars: np.ndarray, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
-               available: np.ndarray) -> list[_View]:
-        """Per car, its ``k`` nearest stations and ``k`` nearest available ones, timed over the
-        network; a station the network cannot reach is left out."""
+    def _time(self, cars: np.ndarray, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
+              available: np.ndarray) -> _Timed:
+        """Per car, its ``k`` nearest stations and ``k`` nearest available ones by the ranking
+        geometry, timed over the network; a station the network cannot reach is left out."""
+        n = len(cars)
         d = np.abs(to_local_xy_mi(lat, lon, chargers.lat_ref)[:, None, :] - chargers.xy)
         plane = d.sum(axis=2) if chargers.p == 1 else np.hypot(d[..., 0], d[..., 1])
-        near = _nearest_per_row(plane, self.k)
+        picked = np.zeros(plane.shape, bool)
+        rows = np.arange(n)[:, None]
+        picked[rows, _smallest_per_row(plane, self.k)] = True
         free_plane = np.where(available, plane, np.inf)
-        free = _nearest_per_row(free_plane, self.k)
-        rows = [np.union1d(n, f[np.isfinite(free_plane[r, f])])
-                for r, (n, f) in enumerate(zip(near, free, strict=True))]
-        flat = np.concatenate(rows)
-        at = np.repeat(np.arange(len(cars)), [len(r) for r in rows])
-        est_mi, est_s = (_floats(v, flat.shape) for v in
-                         self.travel.estimate(lat[at], lon[at], chargers.lat[flat],
-                                              chargers.lon[flat]))
-        _count(self.counters, "eta_charge_cars", len(cars))
-        _count(self.counters, "eta_charge_stations", len(flat))
-        views, start = [], 0
-        for r, idx in enumerate(rows):
-            miles, seconds = (_floats(v, idx.shape) for v in
-                              self.travel.eta_from(int(cars[r]), float(lat[r]), float(lon[r]),
-                                                   chargers.lat[idx], chargers.lon[idx]))
-            mine = slice(start, start + len(idx))
-            start += len(idx)
-            as_estimated = bool(np.array_equal(miles, est_mi[mine])
-                                and np.array_equal(seconds, est_s[mine]))
-            reach = np.isfinite(seconds) & np.isfinite(miles)
-            view = _View(idx[reach], miles[reach], seconds[reach], plane[r, idx][reach],
-                         est_s[mine][reach], as_estimated)
-            if (not as_estimated and view.idx.size
-                    and np.argmin(view.seconds) != np.argmin(view.plane_mi)):
+        free = _smallest_per_row(free_plane, self.k)
+        picked[rows, free] |= np.isfinite(free_plane[rows, free])
+        row, idx = picked.nonzero()      # by car, then by station
+        offsets = _offsets(row, n)
+        est_mi, est_s = (_floats(v, idx.shape) for v in self.travel.estimate(
+            lat[row], lon[row], chargers.lat[idx], chargers.lon[idx]))
+        miles, seconds = np.empty(idx.shape), np.empty(idx.shape)
+        for i, car in enumerate(cars.tolist()):
+            at = slice(offsets[i], offsets[i + 1])
+            mi, sec = self.travel.eta_from(car, float(lat[i]), float(lon[i]),
+                                           chargers.lat[idx[at]], chargers.lon[idx[at]])
+            miles[at], seconds[at] = mi, sec
+        new = (miles != est_mi) | (seconds != est_s)
+        as_estimated = np.bincount(row[new], minlength=n) == 0
+        _count(self.counters, "eta_charge_cars", n)
+        _count(self.counters, "eta_charge_stations", len(idx))
+        reach = np.isfinite(miles) & np.isfinite(seconds)
+        if not reach.all():
+            row, idx, miles, seconds, est_s = (a[reach] for a in (row, idx, miles, seconds, est_s))
+            offsets = _offsets(row, n)
+        timed = _Timed(offsets, idx, miles, seconds, plane[row, idx], est_s, as_estimated)
+        for i in np.flatnonzero(~as_estimated).tolist():
+            view = timed.view(i)
+            if view.idx.size and np.argmin(view.seconds) != np.argmin(view.plane_mi):
                 _count(self.counters, "eta_charge_first_changed")
-            views.append(view)
-        return views
+        return timed
 
 
-def _nearest_per_row(plane: np.ndarray, k: int) -> np.ndarray:
+def _offsets(row: np.ndarray, n: int) -> np.ndarray:
+    """Where each of rows ``0..n-1`` starts in the sorted ``row`` array, and its end."""
+    out = np.zeros(n + 1, np.intp)
+    np.cumsum(np.bincount(row, minlength=n), out=out[1:])
+    return out
+
+
+def _smallest(values: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` smallest of ``values`` (``k`` < its size), in no order."""
+    return np.argpartition(values, k - 1)[:k]
+
+
+def _smallest_per_row(plane: np.ndarray, k: int) -> np.ndarray:
     """Per row of ``plane``, the columns of its ``k`` smallest values (all when fewer)."""
     if plane.shape[1] <= k:
         return np.broadcast_to(np.arange(plane.shape[1]), plane.shape)

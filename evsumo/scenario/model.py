@@ -132,8 +132,9 @@ class MatchingSection:
     reserve_factor: float = _f(1.0, "the reserve is this many times the miles to the charger "
                                "nearest the drop-off", NON_NEGATIVE)
     min_soc: float = _f(0.0, "SoC that must remain after the trip and the reserve", FRACTION)
-    max_pickup_min: float = _f(0.0, "a car whose estimated pickup takes longer than this many "
-                               "minutes is not matched (0: no limit)", NON_NEGATIVE)
+    max_pickup_min: float = _f(0.0, "a car whose pickup (estimated, or over the network with "
+                               "eta = 'network') takes longer than this many minutes is not "
+                               "matched (0: no limit)", NON_NEGATIVE)
     eta: str = _f("estimate", "pickup times that rank cars: estimate (the travel model's cheap "
                   "estimate) or network (the nearest candidates re-ranked by their travel time "
                   "over the network now; docs/model.md, Network ETAs)",

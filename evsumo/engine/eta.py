@@ -28,6 +28,7 @@ import numpy as np
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.geo import to_local_xy_mi
 from evsumo.policies.protocols import Candidates, ChargerChoice
+from evsumo.scenario.model import Scenario
 from evsumo.travel.base import Leg, TravelModel
 
 #: ``feasible(pickup_mi, pickup_s, soc)``: the matching rule (energy and pickup cap) of a request
@@ -44,7 +45,7 @@ def _floats(values, shape: tuple[int, ...]) -> np.ndarray:
     return a if a.shape == shape else np.broadcast_to(a, shape)
 
 
-def matching_eta(scenario, travel: TravelModel, counters: dict) -> MatchingEta | None:
+def matching_eta(scenario: Scenario, travel: TravelModel, counters: dict) -> MatchingEta | None:
     """The re-ranker of ``matching.eta = "network"`` (None for ``"estimate"``); power-of-d
     re-ranks at least its ``ceil(d)`` nearest cars."""
     m = scenario.matching
@@ -54,7 +55,7 @@ def matching_eta(scenario, travel: TravelModel, counters: dict) -> MatchingEta |
     return MatchingEta(travel, k, counters)
 
 
-def charging_eta(scenario, travel: TravelModel, counters: dict) -> ChargingEta | None:
+def charging_eta(scenario: Scenario, travel: TravelModel, counters: dict) -> ChargingEta | None:
     """The re-ranker of ``charging.eta = "network"`` (None for ``"estimate"``); the power-of-d
     charger choice re-ranks at least its ``charger_d`` nearest stations."""
     c = scenario.charging
@@ -241,7 +242,8 @@ class ChargingEta:
         _count(self.counters, "eta_charge_stations", len(idx))
         reach = np.isfinite(miles) & np.isfinite(seconds)
         if not reach.all():
-            row, idx, miles, seconds, est_s = (a[reach] for a in (row, idx, miles, seconds, est_s))
+            row, idx = row[reach], idx[reach]
+            miles, seconds, est_s = miles[reach], seconds[reach], est_s[reach]
             offsets = _offsets(row, n)
         timed = _Timed(offsets, idx, miles, seconds, plane[row, idx], est_s, as_estimated)
         for i in np.flatnonzero(~as_estimated).tolist():

@@ -211,7 +211,8 @@ def test_a_whole_scenario_runs_on_network_etas(jam, tmp_path):
     pickup = legs[(legs["leg"] == "pickup") & (legs["end_s"] > legs["start_s"])]
     ratio = pickup["estimate_s"] / (pickup["end_s"] - pickup["start_s"])
     assert len(pickup) > 100
-    assert np.isclose(ratio, PEAK).all() | np.isclose(ratio, SLOW).all()
+    assert (np.isclose(ratio, PEAK) | np.isclose(ratio, SLOW)).all()
+    assert k["avg_pickup_estimate_min"] > PEAK * k["avg_pickup_time_min"] * 0.999
 
 
 def hashes(tmp_path, tag: str, *overrides: str) -> tuple[dict, dict]:

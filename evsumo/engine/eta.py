@@ -14,7 +14,8 @@ re-rank them; the unchanged policies then choose among them:
   car, and the reach checks use their network miles.
 
 Where the network times of a request's candidates are the estimate itself (a model without a
-network of its own: the seam's default), nothing changes but the counters. docs/model.md, "Network ETAs", has the rule.
+network of its own: the seam's default), nothing changes but the counters. docs/model.md,
+"Network ETAs", has the rule.
 """
 
 from __future__ import annotations

@@ -59,6 +59,8 @@ def compute_kpis(trips: pd.DataFrame, legs: pd.DataFrame, sessions: pd.DataFrame
     state = trips["state"].to_numpy()
     done = state == TripState.COMPLETED
     pickup_min = trips["pickup_s"].to_numpy()[done] / 60.0
+    pickups = legs[legs["leg"] == "pickup"]
+    pickups = pickups[np.isin(pickups["trip"].to_numpy(), np.flatnonzero(done))]
     to_charger = legs[legs["leg"] == "to_charger"]
     arrived = to_charger[to_charger["outcome"] == "arrived"]
     car_hours = fleet_size * duration_h
@@ -71,6 +73,7 @@ def compute_kpis(trips: pd.DataFrame, legs: pd.DataFrame, sessions: pd.DataFrame
         "avg_requested_trip_time_min": _mean(trips["requested_s"].to_numpy() / 60.0),
         "avg_requested_trip_distance_mi": _mean(requested_mi),
         "avg_pickup_time_min": _mean(pickup_min),
+        "avg_pickup_estimate_min": _mean(pickups["estimate_s"].to_numpy(float) / 60.0),
         "avg_time_to_charger_min": _mean((arrived["end_s"] - arrived["start_s"]) / 60.0),
         "avg_time_to_charger_all_drives_min": _mean(
             (to_charger["end_s"] - to_charger["start_s"]) / 60.0),

@@ -215,6 +215,16 @@ def test_a_whole_scenario_runs_on_network_etas(jam, tmp_path):
     assert k["avg_pickup_estimate_min"] > PEAK * k["avg_pickup_time_min"] * 0.999
 
 
+class EstimatedEtas(TeleportTravel):
+    """A model with ETAs of its own that are its estimate (the re-rankers query it)."""
+
+    def eta_to(self, cars, lat, lon, dest_lat, dest_lon):
+        return self.estimate(lat, lon, dest_lat, dest_lon)
+
+    def eta_from(self, car, lat, lon, dest_lat, dest_lon):
+        return self.estimate(lat, lon, dest_lat, dest_lon)
+
+
 def hashes(tmp_path, tag: str, *overrides: str) -> tuple[dict, dict]:
     scenario = load_scenario(engine_run.Path(__file__).resolve().parents[1] / "scenarios" /
                              "quick.toml", ["duration_h=1", "output.plots=false", "seed=5",
@@ -226,17 +236,30 @@ def hashes(tmp_path, tag: str, *overrides: str) -> tuple[dict, dict]:
     return tables, json.loads((run.run_dir / "kpis.json").read_text())
 
 
+NETWORK = ("matching.eta='network'", "charging.eta='network'")
+
+
+def test_in_teleport_mode_network_is_the_estimate_and_asks_nothing(tmp_path):
+    estimate, kpis = hashes(tmp_path, "estimate")
+    network, network_kpis = hashes(tmp_path, "network", *NETWORK)
+    assert network == estimate
+    kpis.pop("wall_s"), network_kpis.pop("wall_s")
+    assert network_kpis == kpis       # no query made, so no eta_* counter either
+
+
 @pytest.mark.parametrize("policies", [[], ["matching.policy='closest_available'",
                                            "charging.charger_choice='power_of_d'"]])
-def test_in_teleport_mode_network_is_the_estimate(tmp_path, policies):
+def test_network_times_equal_to_the_estimate_change_nothing(tmp_path, monkeypatch, policies):
     estimate, kpis = hashes(tmp_path, "estimate", *policies)
-    network, network_kpis = hashes(tmp_path, "network", "matching.eta='network'",
-                                   "charging.eta='network'", *policies)
+    model = engine_run.make_travel
+    monkeypatch.setattr(engine_run, "make_travel", lambda scenario, seed: EstimatedEtas(
+        **{k: getattr(model(scenario, seed), k) for k in ("distance", "correction_factor",
+                                                           "speed_mph", "region")}))
+    network, network_kpis = hashes(tmp_path, "network", *NETWORK, *policies)
     assert network == estimate
     counters = {k for k in network_kpis if k.startswith("eta_")}
-    assert counters >= {"eta_match_requests", "eta_match_cars", "eta_charge_cars",
-                        "eta_charge_stations"}
-    assert "eta_match_first_changed" not in counters    # nothing re-ranked
+    assert counters == {"eta_match_requests", "eta_match_cars", "eta_charge_cars",
+                        "eta_charge_stations"}    # asked, nothing re-ranked ("first_changed")
     assert not {k for k in kpis if k.startswith("eta_")}
     for key in kpis.keys() - {"wall_s"}:
         assert network_kpis[key] == kpis[key], key

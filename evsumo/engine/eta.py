@@ -13,8 +13,9 @@ re-rank them; the unchanged policies then choose among them:
   :class:`~evsumo.domain.fleet.Chargers` whose ranking geometry is their network time from the
   car, and the reach checks use their network miles.
 
-Where the network times of a request's candidates are the estimate itself (a model without a
-network of its own: the seam's default), nothing changes but the counters. docs/model.md,
+A travel model that keeps the seam's default ETAs (the estimate) is not queried at all; where
+a model's network times of a request's candidates are their estimates, the policies get the
+estimated candidates: either way nothing changes but the cost and the counters. docs/model.md,
 "Network ETAs", has the rule.
 """
 
@@ -46,21 +47,29 @@ def _floats(values, shape: tuple[int, ...]) -> np.ndarray:
     return a if a.shape == shape else np.broadcast_to(a, shape)
 
 
+def has_own(travel: TravelModel, method: str) -> bool:
+    """Whether ``travel`` answers ``method`` (``"eta_to"``, ``"eta_from"``) itself: the seam's
+    default is the estimate, which re-ranking would only repeat."""
+    return getattr(type(travel), method) is not getattr(TravelModel, method)
+
+
 def matching_eta(scenario: Scenario, travel: TravelModel, counters: dict) -> MatchingEta | None:
-    """The re-ranker of ``matching.eta = "network"`` (None for ``"estimate"``); power-of-d
-    re-ranks at least its ``ceil(d)`` nearest cars."""
+    """The re-ranker of ``matching.eta = "network"`` (None for ``"estimate"``, or for a travel
+    model whose ``eta_to`` is the seam's default); power-of-d re-ranks at least its ``ceil(d)``
+    nearest cars."""
     m = scenario.matching
-    if m.eta != "network":
+    if m.eta != "network" or not has_own(travel, "eta_to"):
         return None
     k = max(m.eta_candidates, math.ceil(m.d)) if m.policy == "power_of_d" else m.eta_candidates
     return MatchingEta(travel, k, counters)
 
 
 def charging_eta(scenario: Scenario, travel: TravelModel, counters: dict) -> ChargingEta | None:
-    """The re-ranker of ``charging.eta = "network"`` (None for ``"estimate"``); the power-of-d
-    charger choice re-ranks at least its ``charger_d`` nearest stations."""
+    """The re-ranker of ``charging.eta = "network"`` (None for ``"estimate"``, or for a travel
+    model whose ``eta_from`` is the seam's default); the power-of-d charger choice re-ranks at
+    least its ``charger_d`` nearest stations."""
     c = scenario.charging
-    if c.eta != "network":
+    if c.eta != "network" or not has_own(travel, "eta_from"):
         return None
     k = (max(c.eta_candidates, c.charger_d) if c.charger_choice == "power_of_d"
          else c.eta_candidates)

@@ -184,7 +184,12 @@ class SumoSection:
                   path=True)
     mode: str = _f("meso", "SUMO model: meso (mesoscopic) or micro", choices=("meso", "micro"))
     step_s: float = _f(5.0, "SUMO step length, s (micro: use 1)", within(0.001, 60))
-    routing: str = _f("astar", "routing algorithm", choices=("astar", "dijkstra", "CH"))
+    routing: str = _f("current", "how fleet drives are routed: current (evsumo's Dijkstra on "
+                      "SUMO's current edge travel times) or astar/dijkstra (SUMO's findRoute "
+                      "on free-flow times)", choices=("current", "astar", "dijkstra"))
+    reroute_interval_s: float = _f(60.0, "how often (simulated s) the edge travel times of "
+                                   "routes and network ETAs are re-read from SUMO",
+                                   within(1, 86_400))
     snap_max_m: float = _f(200.0, "points farther than this from a road are dropped",
                            within(0, 10_000, low_open=True))
     gui: bool = _f(False, "run sumo-gui (needs a display)")

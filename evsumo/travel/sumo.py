@@ -42,6 +42,7 @@ from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_arrivals import ArrivalCheck, Seen
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
 from evsumo.travel.sumo_options import check_extra_args, in_run_folder, option_names, option_value
+from evsumo.travel.sumo_routing import EdgeGraph, FleetRouter
 from evsumo.travel.sumo_snap import RoadIndex, SnapReport
 from evsumo.travel.sumo_speed import HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
@@ -49,6 +50,8 @@ from evsumo.travel.teleport import TeleportTravel
 logger = logging.getLogger(__name__)
 
 FLEET_TYPE = "evsumo_fleet"
+#: ``sumo.routing``: evsumo's router on current edge times, or SUMO's findRoute on free flow
+ROUTINGS = ("current", "astar", "dijkstra")
 METERS_PER_MILE = 1609.344
 #: SUMO outputs a scenario may pass through: name -> (option, file in the run folder).
 OUTPUTS = {
@@ -105,7 +108,8 @@ class SumoTravel(TravelModel):
     name = "sumo"
 
     def __init__(self, net_file: Path, estimator: TeleportTravel, *, mode: str = "meso",
-                 step_s: float = 5.0, routing: str = "astar", snap_max_m: float = 200.0,
+                 step_s: float = 5.0, routing: str = "current", reroute_interval_s: float = 60.0,
+                 snap_max_m: float = 200.0,
                  gui: bool = False, outputs: tuple[str, ...] = (),
                  background: BackgroundTraffic | None = None,
                  speed_factor: HourlySpeedFactor | None = None,
@@ -114,9 +118,13 @@ class SumoTravel(TravelModel):
         """``speed_factor``: mean speed factor of all vehicles per hour (default SUMO's);
         ``start_hour``: local hour of day at time 0; ``traffic_profile``: where background
         and speed factor come from, and ``target_mph`` its 24 hourly TLC targets, for the
-        outputs."""
+        outputs; ``routing``: how drives are routed (:data:`ROUTINGS`); ``reroute_interval_s``:
+        how often the edge times of routes and ETAs are re-read from SUMO."""
         if mode not in ("meso", "micro"):
             raise EvsumoError(f"sumo.mode must be 'meso' or 'micro', got {mode!r}")
+        if routing not in ROUTINGS:
+            raise EvsumoError(f"sumo.routing must be one of {', '.join(ROUTINGS)}, "
+                              f"got {routing!r}")
         if unknown := [o for o in outputs if o not in OUTPUTS]:
             raise EvsumoError(f"unknown SUMO output(s) {unknown}; choose from {sorted(OUTPUTS)}")
         if gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -138,6 +146,9 @@ class SumoTravel(TravelModel):
         except EvsumoError as exc:
             raise EvsumoError(f"sumo.net {self.net_file}: {exc}") from None
         self.region = net_region(net, self.net_file)
+        self._router = FleetRouter(EdgeGraph(net, self.roads.edge_ids, self.roads.edge_length),
+                                   reroute_interval_s)
+        self._car_leg: dict[int, SumoLeg] = {}  # car -> its latest leg
         self._successors = {e.getID(): tuple(t.getID() for t in e.getOutgoing())
                             for e in net.getEdges() if e.getFunction() == ""}
         self._speed = {e.getID(): e.getSpeed() for e in net.getEdges() if e.getFunction() == ""}
@@ -150,8 +161,10 @@ class SumoTravel(TravelModel):
         self._counters = {"sumo_legs": 0, "sumo_steps": 0, "sumo_teleports": 0,
                           "sumo_fleet_teleports": 0, "sumo_fleet_collisions": 0,
                           "removed_vehicles": 0, "unroutable_legs": 0,
-                          "vanished_vehicles": 0, "sumo_errors": 0, "far_points": 0}
-        self._wall = {"sumo_step_s_wall": 0.0, "routing_s_wall": 0.0}
+                          "vanished_vehicles": 0, "sumo_errors": 0, "far_points": 0,
+                          "eta_calls": 0}
+        self._wall = {"sumo_step_s_wall": 0.0, "routing_s_wall": 0.0, "routing_s_cpu": 0.0,
+                      "eta_s_cpu": 0.0}
         self._legs = 0
         self._sumo = None
         self._errors: tuple = ()
@@ -191,8 +204,9 @@ class SumoTravel(TravelModel):
                        "speed_factor": HourlySpeedFactor(profile.speed_factor, start_h),
                        "traffic_profile": source, "target_mph": profile.target_mph}
         return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
-                   snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
-                   extra_args=s.extra_args, seed=seed, start_hour=start_h, **traffic)
+                   reroute_interval_s=s.reroute_interval_s, snap_max_m=s.snap_max_m, gui=s.gui,
+                   outputs=s.outputs, extra_args=s.extra_args, seed=seed, start_hour=start_h,
+                   **traffic)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -202,7 +216,8 @@ class SumoTravel(TravelModel):
             "--net-file": str(self.net_file),
             "--step-length": f"{self.step_s:g}",
             "--begin": f"{self._begin:g}",
-            "--routing-algorithm": self.routing,
+            # SUMO's router: fleet drives with routing astar/dijkstra, background trips
+            "--routing-algorithm": "dijkstra" if self.routing == "dijkstra" else "astar",
             "--seed": str(self.seed),
             "--no-step-log": "true",
             "--ignore-route-errors": "true",
@@ -330,6 +345,48 @@ class SumoTravel(TravelModel):
         """The (edge, pos) where a car that is not driving stands."""
         return self._pos[car]
 
+    def eta_to(self, cars: np.ndarray, lat: np.ndarray, lon: np.ndarray, dest_lat: float,
+               dest_lon: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(distance_mi, time_s)`` of the fastest routes now from each car's road position
+        (where it stands, or where SUMO has it when it drives) to the snapped point, on the
+        current edge times: one backward search (``inf``: no route)."""
+        if self._dead or self.env is None:
+            return super().eta_to(cars, lat, lon, dest_lat, dest_lon)
+        self._advance_to(self.env.now)
+        c0 = time.process_time()
+        self._refresh_weights()
+        lat, lon = np.broadcast_to(lat, np.shape(cars)), np.broadcast_to(lon, np.shape(cars))
+        roads = [self._car_road(int(c), la, lo)
+                 for c, la, lo in zip(np.ravel(cars).tolist(), np.ravel(lat).tolist(),
+                                      np.ravel(lon).tolist(), strict=True)]
+        edges = np.array([self._router.graph.index[e] for e, _ in roads], np.intp)
+        pos = np.array([p for _, p in roads], float)
+        metres, seconds = self._router.times_to(edges, pos, *self._road_of(dest_lat, dest_lon))
+        self._counters["eta_calls"] += 1
+        self._wall["eta_s_cpu"] += time.process_time() - c0
+        return metres / METERS_PER_MILE, seconds
+
+    def eta_from(self, car: int, lat: float, lon: float, dest_lat: np.ndarray,
+                 dest_lon: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(distance_mi, time_s)`` of the fastest routes now from the car's road position
+        to each snapped point, on the current edge times: one forward search (``inf``: no
+        route)."""
+        if self._dead or self.env is None:
+            return super().eta_from(car, lat, lon, dest_lat, dest_lon)
+        self._advance_to(self.env.now)
+        c0 = time.process_time()
+        self._refresh_weights()
+        o_edge, o_pos = self._car_road(int(car), float(lat), float(lon))
+        roads = [self._road_of(la, lo) for la, lo in
+                 zip(np.ravel(dest_lat).tolist(), np.ravel(dest_lon).tolist(), strict=True)]
+        edges = np.array([self._router.graph.index[e] for e, _ in roads], np.intp)
+        pos = np.array([p for _, p in roads], float)
+        metres, seconds = self._router.times_from(o_edge, o_pos, edges, pos)
+        self._counters["eta_calls"] += 1
+        self._wall["eta_s_cpu"] += time.process_time() - c0
+        shape = np.shape(dest_lat)
+        return (metres / METERS_PER_MILE).reshape(shape), seconds.reshape(shape)
+
     def drive(self, car: int, kind: str, origin: tuple[float, float],
               dest: tuple[float, float]) -> SumoLeg:
         """Insert the car into SUMO on a route to ``dest``; ``leg.done`` fires on arrival."""
@@ -346,12 +403,13 @@ class SumoTravel(TravelModel):
             self._pos[car] = (d_edge, d_pos)
             self._finish(leg, LegResult((d_pos - o_pos) / METERS_PER_MILE, 0.0, *dest))
             return leg
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             edges = self._route(o_edge, o_pos, d_edge, d_pos)
         except self._errors:
             edges = ()
         self._wall["routing_s_wall"] += time.perf_counter() - t0
+        self._wall["routing_s_cpu"] += time.process_time() - c0
         if not edges:
             self._counters["unroutable_legs"] += 1
             return self._fail_now(leg, "unroutable")
@@ -369,6 +427,7 @@ class SumoTravel(TravelModel):
         self._counters["sumo_legs"] += 1
         leg.vid, leg.edges = vid, edges
         self._driving[vid] = leg
+        self._car_leg[car] = leg
         self._check.watch(vid, edges, o_pos, d_pos, self._sumo_t)
         if self._wake is not None and not self._wake.triggered:
             self._wake.succeed()
@@ -433,7 +492,7 @@ class SumoTravel(TravelModel):
     def stats(self) -> dict:
         dropped = sum(r.dropped for r in self._snap_reports)
         warned = self._warnings if self._warnings is not None else self._count_warnings()
-        return {**self._counters,
+        return {**self._counters, **self._router.counters,
                 "sumo_warnings": warned,
                 **{k: round(v, 3) for k, v in self._wall.items()},
                 "snap_points": sum(r.points for r in self._snap_reports),
@@ -454,8 +513,33 @@ class SumoTravel(TravelModel):
             self._counters["far_points"] += 1
         return str(self.roads.edge_ids[snapped.edge[0]]), float(snapped.pos[0])
 
+    def _car_road(self, car: int, lat: float, lon: float) -> tuple[str, float]:
+        """(edge, pos) of a car now: where SUMO has it while it drives, else where it stands
+        (a car the model has not placed: its snapped ``(lat, lon)``)."""
+        leg = self._car_leg.get(car)
+        if leg is not None and leg.vid in self._driving:
+            try:
+                edge, pos, _ = self._where(leg.vid, leg)
+                return edge, pos
+            except self._errors:
+                return leg.origin_road
+        return self._pos.get(car) or self._road_of(lat, lon)
+
+    def _refresh_weights(self) -> None:
+        """Re-read the edge times from SUMO when ``reroute_interval_s`` has passed."""
+        edge = self._sumo.edge
+        ids = self._router.graph.ids.tolist()
+        self._router.refresh(
+            self._sumo_t,
+            lambda: np.fromiter((edge.getLastStepMeanSpeed(e) for e in ids), float, len(ids)),
+            self.speed_factor.factor_at(self._sumo_t))
+
     def _route(self, o_edge: str, o_pos: float, d_edge: str, d_pos: float) -> tuple[str, ...]:
         """Edges from (o_edge, o_pos) to (d_edge, d_pos); empty when unroutable."""
+        if self.routing == "current":
+            self._refresh_weights()
+            path = self._router.route(o_edge, o_pos, d_edge, d_pos)
+            return path.edges if path is not None else ()
         find = self._sumo.simulation.findRoute
         if o_edge != d_edge:
             return tuple(find(o_edge, d_edge, FLEET_TYPE).edges)

@@ -1,0 +1,287 @@
+"""Routes and network ETAs for the fleet on SUMO's current edge travel times.
+
+The network is an edge-to-edge graph: one node per drivable edge (internal junction edges
+left out), an arc ``e -> f`` for each connection a passenger car may take, weighted with the
+time to drive all of ``f``. Edge times are re-read from SUMO (each edge's last-step mean
+speed) at most every ``interval_s`` simulated seconds, when a route or an ETA is asked for:
+an edge SUMO sees slower than free flow gets its observed time, any other edge its free-flow
+time at the vehicles' current mean speed factor. Searches are scipy's Dijkstra: a forward
+tree from a car's edge (its route and its times to many points) or a backward tree to a
+target edge (many cars' times to it); trees are cached per edge until the weights change, so
+the drive of the car an ETA chose reuses the ETA's search. A position is ``(edge, pos)``; the
+partial first and last edges count pro rata, and a target behind a car on its own edge is
+reached round the block.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from evsumo.errors import EvsumoError
+
+#: an edge SUMO sees at least this much slower (m/s) than free flow gets its observed time
+_SLOWER_MPS = 0.1
+#: observed speeds are floored here: a stopped queue costs length / this, not infinity
+MIN_SPEED_MPS = 0.5
+_MIN_WEIGHT_S = 1e-3  # scipy's sparse Dijkstra needs positive arc weights
+_NO_PRED = -9999  # scipy's predecessor of a source or an unreached node
+
+
+@dataclass(eq=False)
+class Tree:
+    """A shortest-path tree over the edge graph, from (``forward``) or to ``root``.
+
+    ``time[e]``: forward, seconds from the end of ``root`` to the end of ``e``; backward, from
+    the end of ``e`` to the end of ``root`` (``inf``: no path). ``pred[e]``: the node before
+    ``e`` on its path (forward) or after it (backward, towards ``root``); ``-9999`` at the root
+    and where unreached.
+    """
+
+    root: int
+    forward: bool
+    time: np.ndarray
+    pred: np.ndarray
+    _metres: np.ndarray | None = field(default=None, repr=False)
+
+    def path(self, node: int) -> list[int]:
+        """Nodes from the root to ``node`` (forward) or from ``node`` to the root (backward)."""
+        nodes = [node]
+        pred = self.pred
+        while (node := int(pred[node])) != _NO_PRED:
+            nodes.append(node)
+        return nodes[::-1] if self.forward else nodes
+
+    def metres(self, length: np.ndarray) -> np.ndarray:
+        """Length of each node's tree path, the root excluded (forward: the node's own length
+        included; backward: excluded), by pointer jumping; computed once per tree."""
+        if self._metres is None:
+            pred = self.pred.astype(np.intp)
+            nodes = np.arange(pred.size)
+            unreached = pred < 0
+            parent = np.where(unreached, nodes, pred)
+            acc = np.where(unreached, 0.0, length if self.forward else length[parent])
+            while True:  # acc[v]: length of the 2^k nodes from v up its path; parent: 2^k-th
+                nxt = parent[parent]
+                acc = acc + np.where(parent == nodes, 0.0, acc[parent])
+                if np.array_equal(nxt, parent):
+                    break
+                parent = nxt
+            self._metres = acc
+        return self._metres
+
+
+@dataclass(frozen=True)
+class Path:
+    """A route from a road position to another: its edges, time and length."""
+
+    edges: tuple[str, ...]
+    seconds: float
+    metres: float
+
+
+class EdgeGraph:
+    """The drivable edges of a SUMO network and the connections between them."""
+
+    def __init__(self, net, edge_ids: Sequence[str], edge_length: np.ndarray,
+                 vclass: str = "passenger"):
+        """``net``: a ``sumolib.net.Net``; ``edge_ids``/``edge_length``: the drivable edges
+        and their lengths (m), the order of :class:`~evsumo.travel.sumo_snap.RoadIndex`."""
+        self.ids = np.asarray(edge_ids)
+        self.index = {e: i for i, e in enumerate(self.ids.tolist())}
+        self.length = np.asarray(edge_length, float)
+        self.speed = np.array([net.getEdge(e).getSpeed() for e in self.ids.tolist()], float)
+        rows, cols = [], []
+        for i, e in enumerate(self.ids.tolist()):
+            for to, conns in net.getEdge(e).getOutgoing().items():
+                j = self.index.get(to.getID())
+                if j is not None and any(c.getFromLane().allows(vclass)
+                                         and c.getToLane().allows(vclass) for c in conns):
+                    rows.append(i)
+                    cols.append(j)
+        n = len(self.ids)
+        ones = np.ones(len(rows))
+        self._fw = csr_matrix((ones, (rows, cols)), shape=(n, n))
+        self._bw = self._fw.T.tocsr()
+        self._bw_heads = np.repeat(np.arange(n), np.diff(self._bw.indptr))
+        self.successors = np.split(self._fw.indices.copy(), self._fw.indptr[1:-1])
+        self.predecessors = np.split(self._bw.indices.copy(), self._bw.indptr[1:-1])
+        self.weights = self.length / np.maximum(self.speed, MIN_SPEED_MPS)
+        self.set_weights(self.weights)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def set_weights(self, seconds: np.ndarray) -> None:
+        """Edge travel times, s (the time to drive each whole edge)."""
+        w = np.maximum(np.asarray(seconds, float), _MIN_WEIGHT_S)
+        self.weights = w
+        self._fw.data = w[self._fw.indices]        # arc e -> f costs f
+        self._bw.data = w[self._bw_heads]          # reversed arc f -> e costs f
+
+    def search(self, root: int, forward: bool) -> Tree:
+        """The full shortest-path tree from (``forward``) or to ``root``."""
+        time, pred = dijkstra(self._fw if forward else self._bw, indices=root,
+                              return_predecessors=True)
+        return Tree(root, forward, time, pred)
+
+
+class FleetRouter:
+    """Routes and ETAs between road positions on edge times refreshed every ``interval_s``."""
+
+    def __init__(self, graph: EdgeGraph, interval_s: float, cache_trees: int = 128):
+        if not interval_s > 0:
+            raise EvsumoError(f"routing: the weight update interval must be > 0 s, got "
+                              f"{interval_s!r}")
+        self.graph = graph
+        self.interval_s = float(interval_s)
+        self.cache_trees = int(cache_trees)
+        self._trees: dict[tuple[int, bool], Tree] = {}
+        self._updated_s = -np.inf
+        self.counters = {"route_searches": 0, "route_tree_reuses": 0, "weight_updates": 0}
+
+    # ------------------------------------------------------------------ weights
+
+    def refresh(self, now_s: float, mean_speed: Callable[[], np.ndarray],
+                speed_factor: float) -> bool:
+        """Re-read the edge times if ``interval_s`` has passed since the last read (or there
+        was none): ``mean_speed()`` gives SUMO's last-step mean speed per edge (m/s; free
+        flow on an empty edge). Returns whether the weights changed; the cache is then
+        emptied."""
+        if now_s < self._updated_s + self.interval_s:
+            return False
+        g = self.graph
+        free = g.speed * speed_factor
+        seen = np.asarray(mean_speed(), float)
+        slowed = seen < g.speed * min(speed_factor, 1.0) - _SLOWER_MPS
+        speed = np.where(slowed, np.maximum(seen, MIN_SPEED_MPS), free)
+        g.set_weights(g.length / speed)
+        self._trees.clear()
+        self._updated_s = float(now_s)
+        self.counters["weight_updates"] += 1
+        return True
+
+    # ------------------------------------------------------------------ searches
+
+    def tree(self, edge: int, forward: bool) -> Tree:
+        """The cached tree from (``forward``) or to ``edge``, searched if not cached."""
+        key = (edge, forward)
+        found = self._trees.get(key)
+        if found is not None:
+            self.counters["route_tree_reuses"] += 1
+            return found
+        if len(self._trees) >= self.cache_trees:
+            del self._trees[next(iter(self._trees))]  # the oldest
+        self.counters["route_searches"] += 1
+        found = self._trees[key] = self.graph.search(edge, forward)
+        return found
+
+    def _partial(self, edge: int, pos: float) -> float:
+        """Seconds to drive the first ``pos`` metres of ``edge``."""
+        g = self.graph
+        return float(g.weights[edge] * min(max(pos, 0.0), g.length[edge]) / g.length[edge])
+
+    def route(self, o_edge: str, o_pos: float, d_edge: str, d_pos: float) -> Path | None:
+        """The fastest route from ``(o_edge, o_pos)`` to ``(d_edge, d_pos)`` now (None: there
+        is none). A tree to the target already searched (an ETA's) is used as it is."""
+        g = self.graph
+        o, d = g.index[o_edge], g.index[d_edge]
+        if o == d and d_pos >= o_pos:
+            return Path((o_edge,), self._partial(o, d_pos) - self._partial(o, o_pos),
+                        d_pos - o_pos)
+        back = self._trees.get((d, False))
+        if back is not None:
+            self.counters["route_tree_reuses"] += 1
+            nodes = self._path_to(back, o, d)
+        else:
+            nodes = self._path_from(self.tree(o, True), o, d)
+        if nodes is None:
+            return None
+        seconds, metres = self._along(nodes, o_pos, d_pos)
+        return Path(tuple(g.ids[nodes].tolist()), seconds, metres)
+
+    def _path_from(self, tree: Tree, o: int, d: int) -> list[int] | None:
+        """Nodes o ... d on the forward tree of o (round the block when d == o)."""
+        if d != o:
+            return tree.path(d) if np.isfinite(tree.time[d]) else None
+        preds = self.graph.predecessors[o]
+        if preds.size == 0 or not np.isfinite(tree.time[preds]).any():
+            return None
+        p = int(preds[np.argmin(tree.time[preds])])
+        return [*tree.path(p), o]
+
+    def _path_to(self, tree: Tree, o: int, d: int) -> list[int] | None:
+        """Nodes o ... d on the backward tree of d (round the block when o == d)."""
+        if d != o:
+            return tree.path(o) if np.isfinite(tree.time[o]) else None
+        succ = self.graph.successors[o]
+        cost = self.graph.weights[succ] + tree.time[succ]
+        if succ.size == 0 or not np.isfinite(cost).any():
+            return None
+        return [o, *tree.path(int(succ[np.argmin(cost)]))]
+
+    # ------------------------------------------------------------------ ETAs
+
+    def times_to(self, edges: np.ndarray, pos: np.ndarray, d_edge: str, d_pos: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """``(metres, seconds)`` now from each of several positions ``(edges[i], pos[i])``
+        (edge indices) to one target; ``inf`` where there is no route. One backward search."""
+        g = self.graph
+        d = g.index[d_edge]
+        tree = self.tree(d, False)
+        lengths = tree.metres(g.length)
+        w, length = g.weights[edges], g.length[edges]
+        pos = np.clip(pos, 0.0, length)
+        seconds = w * (1.0 - pos / length) + tree.time[edges] - self._tail(d, d_pos)
+        metres = length - pos + lengths[edges] - (g.length[d] - d_pos)
+        for i in np.flatnonzero(edges == d).tolist():  # on the target's own edge
+            if pos[i] <= d_pos:
+                seconds[i] = self._partial(d, d_pos) - self._partial(d, pos[i])
+                metres[i] = d_pos - pos[i]
+            else:
+                nodes = self._path_to(tree, d, d)
+                seconds[i], metres[i] = self._along(nodes, pos[i], d_pos)
+        metres[~np.isfinite(seconds)] = np.inf
+        return metres, seconds
+
+    def times_from(self, o_edge: str, o_pos: float, edges: np.ndarray, pos: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """``(metres, seconds)`` now from one position to each of several targets
+        ``(edges[i], pos[i])``; ``inf`` where there is no route. One forward search."""
+        g = self.graph
+        o = g.index[o_edge]
+        tree = self.tree(o, True)
+        lengths = tree.metres(g.length)
+        pos = np.clip(pos, 0.0, g.length[edges])
+        head = g.weights[o] - self._partial(o, o_pos)
+        tail = g.weights[edges] * (1.0 - pos / g.length[edges])
+        seconds = head + tree.time[edges] - tail
+        metres = g.length[o] - o_pos + lengths[edges] - (g.length[edges] - pos)
+        for i in np.flatnonzero(edges == o).tolist():
+            if pos[i] >= o_pos:
+                seconds[i] = self._partial(o, pos[i]) - self._partial(o, o_pos)
+                metres[i] = pos[i] - o_pos
+            else:
+                seconds[i], metres[i] = self._along(self._path_from(tree, o, o), o_pos, pos[i])
+        metres[~np.isfinite(seconds)] = np.inf
+        return metres, seconds
+
+    def _tail(self, edge: int, pos: float) -> float:
+        """Seconds from ``pos`` to the end of ``edge``."""
+        return float(self.graph.weights[edge]) - self._partial(edge, pos)
+
+    def _along(self, nodes: list[int] | None, o_pos: float, d_pos: float
+               ) -> tuple[float, float]:
+        """(seconds, metres) along a node path from ``o_pos`` on its first edge to ``d_pos``
+        on its last; ``inf`` for no path."""
+        if nodes is None:
+            return np.inf, np.inf
+        g = self.graph
+        o, d, inner = nodes[0], nodes[-1], nodes[1:-1]
+        seconds = (g.weights[o] - self._partial(o, o_pos) + float(g.weights[inner].sum())
+                   + self._partial(d, d_pos))
+        return seconds, float(g.length[o] - o_pos + g.length[inner].sum() + d_pos)

@@ -1,0 +1,103 @@
+"""Routing of fleet drives on SUMO's current edge times (evsumo/travel/sumo_routing.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sumo_grid import GridRun, jam
+
+from evsumo.errors import EvsumoError
+from evsumo.scenario.load import load_scenario
+from evsumo.travel.sumo import SumoTravel
+from evsumo.travel.teleport import TeleportTravel
+
+pytestmark = pytest.mark.sumo
+
+CORRIDOR = ("C3D3", "D3E3")  # jammed stretch on the straight line B3 -> F3
+
+
+@pytest.fixture
+def grid_run(tmp_path):
+    made: list[GridRun] = []
+
+    def make(net, **kwargs) -> GridRun:
+        made.append(GridRun(net, tmp_path / f"run{len(made)}", **kwargs))
+        return made[-1]
+
+    yield make
+    for run in made:
+        run.close()
+
+
+def _drive_across_the_jam(g: GridRun):
+    start = g.park(0, "B3C3", 10.0)
+    jam(g.travel, CORRIDOR)
+    g.env.run(until=20)
+    leg = g.travel.drive(0, "trip", start, g.point("E3F3", 100.0))
+    g.env.run(until=leg.done)
+    return leg
+
+
+def test_drive_routed_on_current_times_avoids_the_jam(grid, grid_run):
+    free = _drive_across_the_jam(grid_run(grid, seed=1, routing="astar"))
+    current = _drive_across_the_jam(grid_run(grid, seed=1))
+    assert set(CORRIDOR) <= set(free.edges)  # free-flow times: straight through the jam
+    assert not set(CORRIDOR) & set(current.edges)
+    assert current.done.value.failed is None
+    assert current.done.value.distance_mi > free.done.value.distance_mi  # a detour ...
+    assert current.done.value.duration_s < free.done.value.duration_s   # ... that is faster
+
+
+def test_weights_and_cached_searches_change_only_at_the_update_interval(grid, grid_run):
+    import libsumo
+
+    g = grid_run(grid, seed=1, reroute_interval_s=60.0)
+    here, far = g.park(2, "A0A1", 10.0), g.point("A3A4", 100.0)
+
+    def eta() -> float:
+        return float(g.travel.eta_to(np.array([2]), np.array([here[0]]), np.array([here[1]]),
+                                     *far)[1][0])
+
+    before = eta()
+    g.env.run(until=10)
+    libsumo.edge.setMaxSpeed("A1A2", 1.0)  # the straight route's second edge slows to a crawl
+    g.env.run(until=30)
+    assert eta() == before  # within the interval: the same weights, the cached search
+    stats = g.travel.stats()
+    assert stats["weight_updates"] == 1 and stats["route_searches"] == 1
+    assert stats["route_tree_reuses"] == 1
+    g.env.run(until=61)
+    after = eta()
+    stats = g.travel.stats()
+    assert stats["weight_updates"] == 2 and stats["route_searches"] == 2  # cache emptied
+    assert after > before + 20.0  # a detour round A1A2 (2 more blocks) or the crawl
+    leg = g.travel.drive(2, "trip", here, far)
+    assert "A1A2" not in leg.edges
+    assert g.travel.stats()["route_searches"] == 2  # the drive reused the ETA's search
+
+
+def test_routes_are_as_fast_as_sumos_own_on_free_flow(grid, grid_run):
+    g = grid_run(grid, seed=1)
+    router, sumo = g.travel._router, g.travel._sumo
+    ids = g.travel.roads.edge_ids.tolist()
+    rng = np.random.default_rng(7)
+    g.travel.eta_to(np.array([]), np.array([]), np.array([]), *g.point(ids[0], 5.0))
+    weights = dict(zip(ids, router.graph.weights.tolist(), strict=True))
+    for o, d in rng.choice(len(ids), (40, 2)):
+        if o == d:
+            continue
+        ours = router.route(ids[o], 0.0, ids[d], 1.0)
+        theirs = sumo.simulation.findRoute(ids[o], ids[d], "evsumo_fleet").edges
+        assert ours is not None and theirs
+        assert ours.edges[0] == ids[o] and ours.edges[-1] == ids[d]
+        ours_s = sum(weights[e] for e in ours.edges)
+        assert ours_s <= sum(weights[e] for e in theirs) + 1e-6
+
+
+def test_routing_settings_are_checked(grid):
+    with pytest.raises(EvsumoError, match="sumo.routing"):
+        SumoTravel(grid, TeleportTravel(), routing="CH")
+    with pytest.raises(EvsumoError, match="sumo.routing"):
+        load_scenario(None, ["sumo.routing=CH"])
+    with pytest.raises(EvsumoError, match="sumo.reroute_interval_s"):
+        load_scenario(None, ["sumo.reroute_interval_s=0"])

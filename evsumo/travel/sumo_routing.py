@@ -29,6 +29,10 @@ _SLOWER_MPS = 0.1
 #: observed speeds are floored here: a stopped queue costs length / this, not infinity
 MIN_SPEED_MPS = 0.5
 _MIN_WEIGHT_S = 1e-3  # scipy's sparse Dijkstra needs positive arc weights
+#: a bounded search stops at SLACK x (straight-line time at the network's top speed) + MARGIN_S;
+#: a target it did not reach is searched again without bound
+SEARCH_SLACK = 2.5
+SEARCH_MARGIN_S = 60.0
 _NO_PRED = -9999  # scipy's predecessor of a source or an unreached node
 
 
@@ -39,14 +43,15 @@ class Tree:
     ``time[e]``: forward, seconds from the end of ``root`` to the end of ``e``; backward, from
     the end of ``e`` to the end of ``root`` (``inf``: no path). ``pred[e]``: the node before
     ``e`` on its path (forward) or after it (backward, towards ``root``); ``-9999`` at the root
-    and where unreached.
+    and where unreached. A search bounded at ``limit`` s leaves farther nodes unreached.
     """
 
     root: int
     forward: bool
     time: np.ndarray
     pred: np.ndarray
-    _metres: np.ndarray | None = field(default=None, repr=False)
+    limit: float = np.inf
+    _known: dict[int, float] = field(default_factory=dict, repr=False)  # node -> metres
 
     def path(self, node: int) -> list[int]:
         """Nodes from the root to ``node`` (forward) or from ``node`` to the root (backward)."""
@@ -56,23 +61,27 @@ class Tree:
             nodes.append(node)
         return nodes[::-1] if self.forward else nodes
 
-    def metres(self, length: np.ndarray) -> np.ndarray:
-        """Length of each node's tree path, the root excluded (forward: the node's own length
-        included; backward: excluded), by pointer jumping; computed once per tree."""
-        if self._metres is None:
-            pred = self.pred.astype(np.intp)
-            nodes = np.arange(pred.size)
-            unreached = pred < 0
-            parent = np.where(unreached, nodes, pred)
-            acc = np.where(unreached, 0.0, length if self.forward else length[parent])
-            while True:  # acc[v]: length of the 2^k nodes from v up its path; parent: 2^k-th
-                nxt = parent[parent]
-                acc = acc + np.where(parent == nodes, 0.0, acc[parent])
-                if np.array_equal(nxt, parent):
+    def metres(self, nodes: np.ndarray, length: np.ndarray) -> np.ndarray:
+        """Length (m) of the tree paths of ``nodes``, the root excluded (forward: each node's
+        own length included; backward: excluded); ``inf`` where unreached. Paths share their
+        ends near the root, so each node's figure is kept for the next call."""
+        known, pred, forward = self._known, self.pred, self.forward
+        out = np.empty(len(nodes))
+        for i, node in enumerate(nodes.tolist()):
+            chain = []
+            while node not in known:
+                up = int(pred[node])
+                if up == _NO_PRED:  # the root, or unreached
+                    known[node] = 0.0 if node == self.root else np.inf
                     break
-                parent = nxt
-            self._metres = acc
-        return self._metres
+                chain.append(node)
+                node = up
+            total = known[node]
+            for v in reversed(chain):
+                total += length[v] if forward else length[int(pred[v])]
+                known[v] = total
+            out[i] = known[nodes[i]]
+        return out
 
 
 @dataclass(frozen=True)
@@ -95,6 +104,9 @@ class EdgeGraph:
         self.index = {e: i for i, e in enumerate(self.ids.tolist())}
         self.length = np.asarray(edge_length, float)
         self.speed = np.array([net.getEdge(e).getSpeed() for e in self.ids.tolist()], float)
+        #: where each edge ends (network x, y in m): straight-line bounds of search radii
+        self.end_xy = np.array([net.getEdge(e).getToNode().getCoord()[:2]
+                                for e in self.ids.tolist()], float)
         rows, cols = [], []
         for i, e in enumerate(self.ids.tolist()):
             for to, conns in net.getEdge(e).getOutgoing().items():
@@ -110,8 +122,7 @@ class EdgeGraph:
         self._bw_heads = np.repeat(np.arange(n), np.diff(self._bw.indptr))
         self.successors = np.split(self._fw.indices.copy(), self._fw.indptr[1:-1])
         self.predecessors = np.split(self._bw.indices.copy(), self._bw.indptr[1:-1])
-        self.weights = self.length / np.maximum(self.speed, MIN_SPEED_MPS)
-        self.set_weights(self.weights)
+        self.set_weights(self.length / np.maximum(self.speed, MIN_SPEED_MPS))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -120,29 +131,41 @@ class EdgeGraph:
         """Edge travel times, s (the time to drive each whole edge)."""
         w = np.maximum(np.asarray(seconds, float), _MIN_WEIGHT_S)
         self.weights = w
+        self.top_speed = float((self.length / w).max())
         self._fw.data = w[self._fw.indices]        # arc e -> f costs f
         self._bw.data = w[self._bw_heads]          # reversed arc f -> e costs f
 
-    def search(self, root: int, forward: bool) -> Tree:
-        """The full shortest-path tree from (``forward``) or to ``root``."""
+    def search(self, root: int, forward: bool, limit: float = np.inf) -> Tree:
+        """The shortest-path tree from (``forward``) or to ``root``, up to ``limit`` s."""
         time, pred = dijkstra(self._fw if forward else self._bw, indices=root,
-                              return_predecessors=True)
-        return Tree(root, forward, time, pred)
+                              return_predecessors=True, limit=limit)
+        return Tree(root, forward, time, pred, limit)
+
+    def radius(self, root: int, targets: np.ndarray) -> float:
+        """A search limit (s) that reaches ``targets`` from ``root`` in most cases: a
+        multiple of the straight-line time at the top speed of the current weights."""
+        far = float(np.hypot(*(self.end_xy[targets] - self.end_xy[root]).T).max(initial=0.0))
+        return SEARCH_SLACK * far / self.top_speed + SEARCH_MARGIN_S
 
 
 class FleetRouter:
     """Routes and ETAs between road positions on edge times refreshed every ``interval_s``."""
 
-    def __init__(self, graph: EdgeGraph, interval_s: float, cache_trees: int = 128):
+    def __init__(self, graph: EdgeGraph, interval_s: float, cache_trees: int = 128,
+                 bounded: bool = True):
+        """``bounded``: searches stop near their targets (:meth:`EdgeGraph.radius`) and are
+        repeated without bound for a target they miss; False: every search is complete."""
         if not interval_s > 0:
             raise EvsumoError(f"routing: the weight update interval must be > 0 s, got "
                               f"{interval_s!r}")
         self.graph = graph
         self.interval_s = float(interval_s)
         self.cache_trees = int(cache_trees)
+        self.bounded = bool(bounded)
         self._trees: dict[tuple[int, bool], Tree] = {}
         self._updated_s = -np.inf
-        self.counters = {"route_searches": 0, "route_tree_reuses": 0, "weight_updates": 0}
+        self.counters = {"route_searches": 0, "route_searches_repeated": 0,
+                         "route_tree_reuses": 0, "weight_updates": 0}
 
     # ------------------------------------------------------------------ weights
 
@@ -167,17 +190,26 @@ class FleetRouter:
 
     # ------------------------------------------------------------------ searches
 
-    def tree(self, edge: int, forward: bool) -> Tree:
-        """The cached tree from (``forward``) or to ``edge``, searched if not cached."""
+    def tree(self, edge: int, forward: bool, targets: np.ndarray, every: bool = True) -> Tree:
+        """A tree from (``forward``) or to ``edge`` that reaches ``targets`` (``every``) or
+        one of them if any path does: the cached one, or a new search."""
         key = (edge, forward)
         found = self._trees.get(key)
-        if found is not None:
+        if found is not None and _reaches(found, targets, every):
             self.counters["route_tree_reuses"] += 1
             return found
+        limit = np.inf
+        if found is None and self.bounded:
+            limit = self.graph.radius(edge, targets)
+        self._trees.pop(key, None)
         if len(self._trees) >= self.cache_trees:
             del self._trees[next(iter(self._trees))]  # the oldest
         self.counters["route_searches"] += 1
-        found = self._trees[key] = self.graph.search(edge, forward)
+        found = self.graph.search(edge, forward, limit)
+        if not _reaches(found, targets, every):
+            self.counters["route_searches_repeated"] += 1
+            found = self.graph.search(edge, forward)
+        self._trees[key] = found
         return found
 
     def _partial(self, edge: int, pos: float) -> float:
@@ -194,11 +226,13 @@ class FleetRouter:
             return Path((o_edge,), self._partial(o, d_pos) - self._partial(o, o_pos),
                         d_pos - o_pos)
         back = self._trees.get((d, False))
-        if back is not None:
+        if back is not None and _reaches(back, g.successors[o] if o == d else np.array([o]),
+                                         True):
             self.counters["route_tree_reuses"] += 1
             nodes = self._path_to(back, o, d)
         else:
-            nodes = self._path_from(self.tree(o, True), o, d)
+            ends = g.predecessors[o] if o == d else np.array([d])
+            nodes = self._path_from(self.tree(o, True, ends, every=False), o, d)
         if nodes is None:
             return None
         seconds, metres = self._along(nodes, o_pos, d_pos)
@@ -232,12 +266,12 @@ class FleetRouter:
         (edge indices) to one target; ``inf`` where there is no route. One backward search."""
         g = self.graph
         d = g.index[d_edge]
-        tree = self.tree(d, False)
-        lengths = tree.metres(g.length)
+        loops = g.successors[d] if (edges == d).any() else ()  # round the block from d
+        tree = self.tree(d, False, np.append(edges, loops).astype(np.intp))
         w, length = g.weights[edges], g.length[edges]
         pos = np.clip(pos, 0.0, length)
         seconds = w * (1.0 - pos / length) + tree.time[edges] - self._tail(d, d_pos)
-        metres = length - pos + lengths[edges] - (g.length[d] - d_pos)
+        metres = length - pos + tree.metres(edges, g.length) - (g.length[d] - d_pos)
         for i in np.flatnonzero(edges == d).tolist():  # on the target's own edge
             if pos[i] <= d_pos:
                 seconds[i] = self._partial(d, d_pos) - self._partial(d, pos[i])
@@ -254,13 +288,13 @@ class FleetRouter:
         ``(edges[i], pos[i])``; ``inf`` where there is no route. One forward search."""
         g = self.graph
         o = g.index[o_edge]
-        tree = self.tree(o, True)
-        lengths = tree.metres(g.length)
+        loops = g.predecessors[o] if (edges == o).any() else ()
+        tree = self.tree(o, True, np.append(edges, loops).astype(np.intp))
         pos = np.clip(pos, 0.0, g.length[edges])
         head = g.weights[o] - self._partial(o, o_pos)
         tail = g.weights[edges] * (1.0 - pos / g.length[edges])
         seconds = head + tree.time[edges] - tail
-        metres = g.length[o] - o_pos + lengths[edges] - (g.length[edges] - pos)
+        metres = g.length[o] - o_pos + tree.metres(edges, g.length) - (g.length[edges] - pos)
         for i in np.flatnonzero(edges == o).tolist():
             if pos[i] >= o_pos:
                 seconds[i] = self._partial(o, pos[i]) - self._partial(o, o_pos)
@@ -285,3 +319,12 @@ class FleetRouter:
         seconds = (g.weights[o] - self._partial(o, o_pos) + float(g.weights[inner].sum())
                    + self._partial(d, d_pos))
         return seconds, float(g.length[o] - o_pos + g.length[inner].sum() + d_pos)
+
+
+def _reaches(tree: Tree, targets: np.ndarray, every: bool) -> bool:
+    """Whether ``tree`` settles ``targets`` (every one, or any): always true of a complete
+    search, whose unreached nodes have no path."""
+    if tree.limit == np.inf or targets.size == 0:
+        return True
+    reached = np.isfinite(tree.time[targets])
+    return bool(reached.all() if every else reached.any())

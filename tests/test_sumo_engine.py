@@ -171,3 +171,31 @@ def test_cars_sumo_removes_inside_a_step_fail_their_legs_quietly(grid, tmp_path,
     assert [r.getMessage() for r in caplog.records if "SUMO gave" in r.getMessage()] == [
         f"note: SUMO gave {len(warned):,} warnings (teleports, ...); they are in "
         f"{result.run_dir / 'sumo_log.txt'}"]
+
+
+def _pickup_error_s(run_dir) -> np.ndarray:
+    """Driven − expected seconds of the pickups that arrived."""
+    legs = pd.read_parquet(run_dir / "legs.parquet")
+    p = legs[(legs.leg == "pickup") & (legs.outcome == "arrived")]
+    return ((p.end_s - p.start_s) - p.estimate_s).to_numpy()
+
+
+def _spread(errors: np.ndarray) -> float:
+    p10, p90 = np.percentile(errors, [10, 90])
+    return float(p90 - p10)
+
+
+def test_network_eta_dispatch_runs_whole_and_expects_pickups_better(grid, tmp_path, run):
+    """matching.eta and charging.eta = "network" through the whole engine in SUMO: every request
+    is timed over the network and the pickup legs carry the network ETA, whose error against
+    what SUMO then drives spreads less than the estimate's in the same scenario's estimate run
+    (both have a bias of their own: the ETA leaves out the step grid and junction delays, see
+    docs/sumo.md); same seed, same log."""
+    scenario = _scenario(grid, **{"matching.eta": "network", "charging.eta": "network"})
+    net = run_scenario(scenario, out=tmp_path / "a")
+    k = net.kpis
+    assert k["eta_match_requests"] > 0 and k["eta_charge_cars"] > 0
+    assert k["eta_match_cars"] >= k["eta_match_requests"]
+    assert _spread(_pickup_error_s(net.run_dir)) < 0.6 * _spread(_pickup_error_s(run.run_dir))
+    again = run_scenario(scenario, out=tmp_path / "b")
+    assert _hash(again.run_dir) == _hash(net.run_dir)

@@ -31,7 +31,9 @@ PICKUPS = {  # (column, scenario) -> pickup minutes of seeds 1..3
 def fabricated_run(folder, column, scenario, pickup, seed, duration_h=4.0, partial=False):
     folder.mkdir(parents=True)
     kpis = {"partial": partial, "avg_pickup_time_min": pickup, "service_level": 90.0 + seed,
-            "workload_served": 88.0, "avg_time_to_charger_min": None if column == "teleport"
+            "workload_served": 88.0, "requests_in_demand": 2000 + seed,
+            "trips_dropped_off_network": 0 if column == "teleport" else seed,
+            "avg_time_to_charger_min": None if column == "teleport"
             else 7.0 + seed, "traffic_profile": "" if column == "teleport"
             else "/somewhere/evsumo/networks/manhattan/traffic.toml (per local hour)"}
     (folder / "kpis.json").write_text(json.dumps(kpis))
@@ -84,6 +86,7 @@ def test_document_from_run_folders(runs_dir, tmp_path):
     assert row(to_charger, "power-of-10")[2:4] == ["n/a", "9.00 ± 1.00"]
     assert "4 h from 2024-05-01 16:00:00, 210 EVs, 7 stations × 4 posts" in text
     assert "traffic profile: networks/manhattan/traffic.toml (per local hour)." in text
+    assert "2,002 requests per run, 2.0 of them dropped off the network" in text
     assert "**SUMO, network dispatch**: SUMO" in text
     # power-of-10 vs closest available: the same service in every seed, so no difference
     conclusion = next(line for line in text.splitlines()

@@ -407,8 +407,12 @@ def scale_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
             travel = (f"teleport, Haversine × {first.get('travel.correction_factor')} at "
                       f"{first.get('travel.speed_mph')} mph")
         walls = np.array([float(r["wall_s"]) for r in runs])
+        requests = np.mean([float(r["kpis"].get("requests_in_demand", np.nan)) for r in runs])
+        dropped = np.mean([float(r["kpis"].get("trips_dropped_off_network") or 0) for r in runs])
         lines.append(f"- **{heading}**: {travel}. {len(runs)} runs, {walls.mean():.0f} s wall "
-                     f"per run on average (under the load of the day).")
+                     f"per run on average (under the load of the day); {requests:,.0f} requests "
+                     f"per run, {dropped:.1f} of them dropped off the network by the snap "
+                     "(counted as not served: the service level is over every request).")
     runs = [r for rs in kpis.values() for r in rs]
     if runs:
         s = runs[0]["scenario"]

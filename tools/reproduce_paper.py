@@ -316,7 +316,8 @@ def read_run(folder: Path) -> dict | None:
         return None
     scenario = _flat(tomllib.loads((folder / "scenario.toml").read_text()))
     wall = json.loads((folder / "done").read_text()).get("wall_s", kpis.get("wall_s"))
-    return {"kpis": kpis, "scenario": scenario, "wall_s": wall}
+    return {"kpis": kpis, "scenario": scenario, "wall_s": wall,
+            "finished": (folder / "done").stat().st_mtime}
 
 
 def collect_congestion(runs_dir: Path, seeds: int) -> dict[tuple[str, str], list[dict]]:
@@ -409,8 +410,10 @@ def scale_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
         walls = np.array([float(r["wall_s"]) for r in runs])
         requests = np.mean([float(r["kpis"].get("requests_in_demand", np.nan)) for r in runs])
         dropped = np.mean([float(r["kpis"].get("trips_dropped_off_network") or 0) for r in runs])
-        lines.append(f"- **{heading}**: {travel}. {len(runs)} runs, {walls.mean():.0f} s wall "
-                     f"per run on average (under the load of the day); {requests:,.0f} requests "
+        ended = [time.strftime("%Y-%m-%d %H:%M", time.gmtime(r["finished"])) for r in runs]
+        lines.append(f"- **{heading}**: {travel}. {len(runs)} runs, finished {min(ended)} to "
+                     f"{max(ended)} UTC, {walls.mean():.0f} s wall per run on average (two at a "
+                     f"time, under the load of the day); {requests:,.0f} requests "
                      f"per run, {dropped:.1f} of them dropped off the network by the snap "
                      "(counted as not served: the service level is over every request).")
     runs = [r for rs in kpis.values() for r in rs]

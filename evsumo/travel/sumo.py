@@ -37,13 +37,13 @@ import simpy
 from evsumo.errors import EvsumoError
 from evsumo.network.build import resolve_net, sumo_binary
 from evsumo.network.load import net_region, read_net
-from evsumo.network.traffic import load_profile
+from evsumo.network.traffic import load_profile, load_spatial_profile
 from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_arrivals import ArrivalCheck, Seen
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
 from evsumo.travel.sumo_options import check_extra_args, in_run_folder, option_names, option_value
 from evsumo.travel.sumo_snap import RoadIndex, SnapReport
-from evsumo.travel.sumo_speed import HourlySpeedFactor
+from evsumo.travel.sumo_speed import EdgeSpeedFactors, HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
 
 logger = logging.getLogger(__name__)
@@ -108,7 +108,7 @@ class SumoTravel(TravelModel):
                  step_s: float = 5.0, routing: str = "astar", snap_max_m: float = 200.0,
                  gui: bool = False, outputs: tuple[str, ...] = (),
                  background: BackgroundTraffic | None = None,
-                 speed_factor: HourlySpeedFactor | None = None,
+                 speed_factor: HourlySpeedFactor | EdgeSpeedFactors | None = None,
                  extra_args: tuple[str, ...] = (), seed: int = 0, start_hour: float = 0.0,
                  traffic_profile: str = "", target_mph: tuple[float, ...] = ()):
         """``speed_factor``: mean speed factor of all vehicles per hour (default SUMO's);
@@ -175,10 +175,11 @@ class SumoTravel(TravelModel):
         name = str(scenario.resolve(s.net)) if is_file else s.net
         net = resolve_net(name, scenario.data_dir)
         bg_file = scenario.resolve(s.background_file) if s.background_file else None
-        profile = None
+        profile = spatial = None
         if (s.traffic_profile and bg_file is None and s.background_rate_per_h == 0
                 and not is_file):
             profile = load_profile(name, net)  # the calibrated traffic, if any
+            spatial = load_spatial_profile(name, net)
         start_h = scenario.start.hour + scenario.start.minute / 60.0
         if profile is None:
             traffic = {"background": BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)}
@@ -190,6 +191,11 @@ class SumoTravel(TravelModel):
                                                        start_h),
                        "speed_factor": HourlySpeedFactor(profile.speed_factor, start_h),
                        "traffic_profile": source, "target_mph": profile.target_mph}
+        if spatial is not None:  # spatial speed factors replace the hourly ones (issue 12 §2)
+            logger.info("note: edge speeds from %s (%s)", spatial.path, spatial.describe())
+            traffic["speed_factor"] = EdgeSpeedFactors.from_profile(spatial, start_h)
+            traffic["traffic_profile"] = (f"{traffic.get('traffic_profile', '')}; "
+                                          f"{spatial.path} ({spatial.describe()})").lstrip("; ")
         return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
                    snap_max_m=s.snap_max_m, gui=s.gui, outputs=s.outputs,
                    extra_args=s.extra_args, seed=seed, start_hour=start_h, **traffic)

@@ -9,11 +9,19 @@ the mean of the vehicle types' ``speedFactor`` (SUMO draws each vehicle's factor
 insertion, with the default 10% spread): below 1 by day, above 1 at night. The factor of the
 current local hour is set on the fleet and background types as SUMO time enters the hour;
 a vehicle keeps the factor it was inserted with.
+
+:class:`EdgeSpeedFactors` is the spatial version (``networks/NAME/traffic_spatial.toml``,
+:mod:`evsumo.calibration.spatial`): a factor per local hour times a factor per cell (road class
+× area) and hour group, applied to each edge's maximum speed (``edge.setMaxSpeed``, which meso
+honours for the vehicles already on the edge too) as SUMO time enters the hour, with the
+vehicles' own mean speed factor left at 1. Unlike a vehicle's factor it varies by place, and a
+change of hour reaches vehicles already driving.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
 
 from evsumo.errors import EvsumoError
 
@@ -56,3 +64,84 @@ class HourlySpeedFactor:
             for type_id in types:
                 sumo.vehicletype.setSpeedFactor(type_id, factor)
             self._applied = factor
+
+
+class EdgeSpeedFactors:
+    """Sets every edge's maximum speed to its network speed × the hour's × its cell's factor.
+
+    Same interface as :class:`HourlySpeedFactor` (``active``, ``factor_at``, ``apply``), so
+    ``SumoTravel`` applies either; the vehicle types' mean speed factor is set to 1. The network
+    speeds are read from SUMO at the first ``apply`` (lane 0 of every non-internal edge).
+    """
+
+    def __init__(self, edge_cell: Mapping[str, int], base: Sequence[float],
+                 cell_factor: Sequence[Sequence[float]], hour_group: Sequence[int],
+                 start_hour: float = 0.0):
+        """``edge_cell``: edge id -> row of ``cell_factor`` (other edges: cell factor 1);
+        ``base``: 24 factors, local hours 0-23; ``cell_factor[c][g]``: factor of cell ``c`` in
+        hour group ``g``; ``hour_group``: the group of each local hour (24 values); SUMO time
+        0 is local hour ``start_hour``."""
+        base = tuple(float(f) for f in base)
+        groups = tuple(int(g) for g in hour_group)
+        if len(base) != 24 or min(base) <= 0 or len(groups) != 24 or min(groups) < 0:
+            raise EvsumoError("edge speed factors need 24 hourly factors > 0 and 24 hour groups")
+        table = [tuple(float(f) for f in row) for row in cell_factor]
+        n_groups = max(groups) + 1
+        if any(len(row) != n_groups or min(row) <= 0 for row in table):
+            raise EvsumoError(f"edge speed factors: every cell needs {n_groups} factors > 0 "
+                              "(one per hour group)")
+        if any(not 0 <= c < len(table) for c in edge_cell.values()):
+            raise EvsumoError(f"edge speed factors: an edge's cell is outside 0-{len(table) - 1}")
+        self.edge_cell = dict(edge_cell)
+        self.base, self.hour_group, self.table = base, groups, table
+        self.start_s = float(start_hour) * 3600.0
+        self._edges: list[str] = []
+        self._free: list[float] = []
+        self._cells: list[int] = []
+        self._applied: list[float] = []
+        self._hour: int | None = None
+
+    @classmethod
+    def from_profile(cls, profile, start_hour: float = 0.0) -> EdgeSpeedFactors:
+        """From a :class:`~evsumo.network.traffic.SpatialProfile`."""
+        return cls(profile.edge_cell, profile.base, profile.cell_factor, profile.hour_group,
+                   start_hour)
+
+    @property
+    def active(self) -> bool:
+        """Always: a spatial profile is set."""
+        return True
+
+    def _local_hour(self, sumo_time_s: float) -> int:
+        return int((self.start_s + sumo_time_s) // 3600) % 24
+
+    def factor_at(self, sumo_time_s: float) -> float:
+        """The hour's factor (before the cells' factors) at SUMO time ``sumo_time_s``."""
+        return self.base[self._local_hour(sumo_time_s)]
+
+    def edge_factor(self, edge: str, sumo_time_s: float) -> float:
+        """The total factor of ``edge`` at SUMO time ``sumo_time_s``."""
+        hour = self._local_hour(sumo_time_s)
+        cell = self.edge_cell.get(edge, -1)
+        return self.base[hour] * (self.table[cell][self.hour_group[hour]] if cell >= 0 else 1.0)
+
+    def apply(self, sumo, sumo_time_s: float, types: Sequence[str]) -> None:
+        """Set the edges' maximum speeds through ``sumo`` when the local hour changes (only the
+        edges whose speed changes); the first call also sets ``types``' speed factor to 1."""
+        hour = self._local_hour(sumo_time_s)
+        if hour == self._hour:
+            return
+        if self._hour is None:
+            for type_id in types:
+                sumo.vehicletype.setSpeedFactor(type_id, 1.0)
+            self._edges = [e for e in sumo.edge.getIDList() if not e.startswith(":")]
+            self._free = [sumo.lane.getMaxSpeed(f"{e}_0") for e in self._edges]
+            self._cells = [self.edge_cell.get(e, -1) for e in self._edges]
+            self._applied = [math.nan] * len(self._edges)
+        base, group = self.base[hour], self.hour_group[hour]
+        speeds = [v * base * (self.table[c][group] if c >= 0 else 1.0)
+                  for v, c in zip(self._free, self._cells, strict=True)]
+        for edge, old, new in zip(self._edges, self._applied, speeds, strict=True):
+            if new != old:
+                sumo.edge.setMaxSpeed(edge, new)
+        self._applied, self._hour = speeds, hour

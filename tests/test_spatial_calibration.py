@@ -1,0 +1,261 @@
+"""Spatial traffic calibration: fitting logic on synthetic data, per-edge factors in real SUMO on
+the grid fixture, the profile file's validation, and a split that never leaks held-out rows."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from evsumo.calibration import spatial
+from evsumo.calibration.records import last_week, split_by_date
+from evsumo.calibration.replay import replay_trips
+from evsumo.calibration.spatial import CellModel, time_shares, trip_errors, update
+from evsumo.errors import EvsumoError
+from evsumo.network.traffic import load_spatial_profile, spatial_path
+from evsumo.travel.sumo_speed import EdgeSpeedFactors, HourlySpeedFactor
+from evsumo.travel.teleport import TeleportTravel
+
+# ---------------------------------------------------------------- fitting logic (no SUMO)
+
+
+def test_time_shares_follow_edge_times():
+    edge_cell = np.array([0, 0, 1, -1])
+    edge_time = np.array([[10.0, 30.0, 60.0, 100.0], [10.0, 10.0, 20.0, 0.0]])
+    shares = time_shares([[0, 1, 2, 3], [0, 2], []], edge_cell, edge_time, [0, 1, 0], 2)
+    assert shares[0] == pytest.approx([0.2, 0.3])  # the cell-less edge takes its 50%
+    assert shares[1] == pytest.approx([1 / 3, 2 / 3])
+    assert shares[2] == pytest.approx([0.0, 0.0])
+
+
+def test_update_moves_the_slow_cell_and_keeps_the_exact_one():
+    model = CellModel.start([1.0] * 24, cells=2)
+    hours = np.full(200, 12)
+    shares = np.zeros((200, 2))
+    shares[:100, 0] = shares[100:, 1] = 1.0
+    errors = np.r_[np.full(100, math.log(2.0)), np.zeros(100)]  # cell 0: recorded 2x slower
+    new = update(model, shares, hours, errors, cell_prior=0.0, hour_prior=0.0, elasticity=1.0)
+    g = new.hour_group[12]
+    assert new.base[12] * new.factor[0, g] == pytest.approx(0.5)
+    assert new.base[12] * new.factor[1, g] == pytest.approx(1.0)
+    assert new.base[3] == 1.0 and np.all(new.factor[:, new.hour_group[3]] == 1.0)  # no trips
+
+
+def test_shrinkage_moves_a_sparse_cell_less():
+    model = CellModel.start([1.0] * 24, cells=3)
+    n = 1000
+    shares = np.zeros((n, 3))
+    shares[:500, 0] = 1.0       # dense cell, recorded slower
+    shares[500:995, 2] = 1.0    # dense cell, exact
+    shares[995:, 1] = 1.0       # 5 trips: sparse cell, as slow as the dense one
+    errors = np.zeros(n)
+    errors[:500] = errors[995:] = math.log(1.5)
+    new = update(model, shares, np.full(n, 8), errors, cell_prior=10.0, hour_prior=0.0)
+    g = new.hour_group[8]
+    assert new.factor[0, g] < new.factor[1, g] < 1.0 < new.factor[2, g]
+
+
+def test_hour_without_trips_shrinks_to_its_group():
+    model = CellModel.start([1.0] * 24, cells=1)
+    errors = np.r_[np.full(50, math.log(1.2)), np.zeros(50)]  # hour 17 slow, 18 exact
+    hours = np.r_[np.full(50, 17), np.full(50, 18)]
+    new = update(model, np.zeros((100, 1)), hours, errors, hour_prior=20.0)
+    # 16 has no trips: its group's (16-19) mean; 17 and 18 are shrunk towards it
+    assert new.base[17] < new.base[16] < new.base[18] < 1.0
+    assert new.base[16] == pytest.approx(new.base[19])
+    assert new.base[3] == 1.0
+
+
+def test_errors_are_clipped():
+    e = trip_errors(np.array([10.0, 100.0, 100.0]), np.array([1000.0, 50.0, 100.0]))
+    assert e == pytest.approx([-math.log(4), math.log(2), 0.0])
+
+
+def test_split_by_date_is_disjoint_and_complete():
+    pickup = pd.date_range("2025-02-01", "2025-02-28 23:00", freq="7h")
+    trips = pd.DataFrame({"pickup": pickup, "x": np.arange(len(pickup))})
+    cut = last_week(trips)
+    assert cut == datetime(2025, 2, 22)
+    train, held = split_by_date(trips, cut)
+    assert train["pickup"].max() < pd.Timestamp(cut) <= held["pickup"].min()
+    assert sorted([*train["x"], *held["x"]]) == list(range(len(trips)))
+    with pytest.raises(EvsumoError, match="both must be non-empty"):
+        split_by_date(trips, datetime(2026, 1, 1))
+
+
+def test_zone_areas_split_bands_east_and_west(data_dir: Path):
+    from evsumo.demand.zones import TaxiZones
+
+    zones = TaxiZones.load(data_dir / "tlc" / "taxi_zones")
+    areas = spatial.zone_areas(zones, 4)
+    assert sorted(set(areas.values())) == list(range(8))
+    # Battery Park (12) is in the southern band, Inwood (128) in the northern one
+    assert areas[12] // 2 == 0 and areas[128] // 2 == 3
+    # Upper West Side South (239) west, Upper East Side South (237) east, same band
+    assert areas[239] // 2 == areas[237] // 2 and areas[239] % 2 == 0 and areas[237] % 2 == 1
+
+
+# ---------------------------------------------------------------- per-edge factors in SUMO
+
+
+def _grid_trips(grid: Path) -> pd.DataFrame:
+    """Trips along the grid's west column and its east column, each way, at 08:10."""
+    import sumolib
+
+    net = sumolib.net.readNet(str(grid))
+    xs = [n.getCoord()[0] for n in net.getNodes()]
+    ys = [n.getCoord()[1] for n in net.getNodes()]
+    rows = []
+    for x in (min(xs) + 2.0, max(xs) - 2.0):
+        south = net.convertXY2LonLat(x, min(ys) + 100.0)
+        north = net.convertXY2LonLat(x, max(ys) - 100.0)
+        rows.append((south[1], south[0], north[1], north[0]))
+        rows.append((north[1], north[0], south[1], south[0]))
+    t = pd.DataFrame(rows, columns=["pickup_lat", "pickup_lon", "dropoff_lat", "dropoff_lon"])
+    t["depart_s"] = 8 * 3600 + 600.0
+    return t
+
+
+def _west_cells(grid: Path) -> dict[str, int]:
+    """Cell 0 for the edges of the grid's western half, cell 1 for the others."""
+    import sumolib
+
+    net = sumolib.net.readNet(str(grid))
+    xmid = np.mean([n.getCoord()[0] for n in net.getNodes()])
+    out = {}
+    for e in net.getEdges():
+        if e.getFunction() == "":
+            x = (e.getFromNode().getCoord()[0] + e.getToNode().getCoord()[0]) / 2
+            out[e.getID()] = 0 if x < xmid else 1
+    return out
+
+
+@pytest.mark.sumo
+def test_a_slowed_area_slows_its_trips_only(grid: Path):
+    trips = _grid_trips(grid)
+    cells = _west_cells(grid)
+    groups = spatial.HOUR_GROUPS
+    same = EdgeSpeedFactors(cells, [1.0] * 24, [[1.0] * 5, [1.0] * 5], groups)
+    slowed_west = [[1.0] * 5, [1.0] * 5]
+    slowed_west[0][groups[8]] = 0.4
+    slow = EdgeSpeedFactors(cells, [1.0] * 24, slowed_west, groups)
+    est = TeleportTravel()
+    base = replay_trips(grid, trips, est, speed_factor=same).trips
+    after = replay_trips(grid, trips, est, speed_factor=slow).trips
+    hourly = replay_trips(grid, trips, est, speed_factor=HourlySpeedFactor([1.0] * 24)).trips
+    assert base["ok"].all() and after["ok"].all()
+    ratio = after["sim_s"] / base["sim_s"]
+    assert (ratio[:2] > 1.5).all(), ratio          # western trips: 0.4 x the speed
+    assert ratio[2:].to_numpy() == pytest.approx(1.0, abs=0.1), ratio  # eastern: unchanged
+    # all cells at 1 is the hourly profile at 1: the same durations within SUMO's spread
+    assert (base["sim_s"] / hourly["sim_s"]).to_numpy() == pytest.approx(1.0, abs=0.15)
+
+
+@pytest.mark.sumo
+def test_edge_speeds_change_with_the_hour(grid: Path):
+    import libsumo
+    import simpy
+
+    from evsumo.travel.sumo import SumoTravel
+
+    cells = _west_cells(grid)
+    west = next(e for e, c in cells.items() if c == 0)
+    base = [1.0] * 24
+    base[9] = 0.5
+    factors = EdgeSpeedFactors(cells, base, [[2.0] * 5, [1.0] * 5], spatial.HOUR_GROUPS,
+                               start_hour=8.5)
+    travel = SumoTravel(grid, TeleportTravel(), speed_factor=factors, seed=1)
+    env = simpy.Environment()
+    travel.start(env, None)  # 08:30: base 1 x cell 2
+    try:
+        free = travel._speed[west]
+        seen = [libsumo.lane.getMaxSpeed(f"{west}_0")]
+        env.run(until=1805)
+        travel._advance_to(env.now)  # 09:00:05: base 0.5 x cell 2
+        seen.append(libsumo.lane.getMaxSpeed(f"{west}_0"))
+        assert libsumo.vehicletype.getSpeedFactor("evsumo_fleet") == 1.0
+    finally:
+        travel.close()
+    assert seen == pytest.approx([2.0 * free, 1.0 * free])
+
+
+# ---------------------------------------------------------------- the profile file
+
+
+def _write_profile(path: Path, sha: str, factor: str = "[[1.0, 1.0, 0.5, 1.0, 1.0]]") -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(f'net_sha256 = "{sha}"\nhour_group = {list(spatial.HOUR_GROUPS)}\n'
+                    f"base_factor = {[1.0] * 24}\n[cells]\nname = [\"c\"]\n"
+                    f"factor = {factor}\n[edges]\nid = [\"e1\"]\ncell = [0]\n")
+
+
+def test_profile_file_is_keyed_to_the_network(tmp_path: Path, grid: Path):
+    from evsumo.network.build import file_sha256
+
+    root = tmp_path / "networks"
+    assert load_spatial_profile("g", grid, root) is None  # absent
+    _write_profile(spatial_path("g", root), file_sha256(grid))
+    profile = load_spatial_profile("g", grid, root)
+    assert profile.edge_cell == {"e1": 0} and profile.cell_factor[0][2] == 0.5
+    assert "1 cells x 5 hour groups" in profile.describe()
+    _write_profile(spatial_path("g", root), "0" * 64)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert load_spatial_profile("g", grid, root) is None
+    assert any("another build" in str(w.message) for w in caught)
+
+
+@pytest.mark.parametrize("factor", ["[[1.0, 1.0]]", "[[1.0, 1.0, -1.0, 1.0, 1.0]]", "oops"])
+def test_malformed_profile_is_a_clear_error(tmp_path: Path, grid: Path, factor: str):
+    root = tmp_path / "networks"
+    _write_profile(spatial_path("g", root), "x", factor)
+    with pytest.raises(EvsumoError, match="not a spatial traffic profile"):
+        load_spatial_profile("g", grid, root)
+
+
+def test_bad_edge_factors_are_rejected():
+    with pytest.raises(EvsumoError):
+        EdgeSpeedFactors({"e": 3}, [1.0] * 24, [[1.0] * 5], spatial.HOUR_GROUPS)
+    with pytest.raises(EvsumoError):
+        EdgeSpeedFactors({}, [1.0] * 23, [[1.0] * 5], spatial.HOUR_GROUPS)
+
+
+# ---------------------------------------------------------------- the fit never sees held-out rows
+
+
+@pytest.mark.sumo
+def test_fit_uses_training_rows_only(tmp_path: Path, grid: Path, data_dir: Path, monkeypatch):
+    from evsumo.calibration import replay
+
+    trips = _grid_trips(grid)
+    rows = []
+    for day in range(1, 29):  # one trip a day each way on both columns, 4 weeks
+        for k, t in enumerate(trips.itertuples()):
+            pick = pd.Timestamp(f"2015-01-{day:02d} 08:{10 + k:02d}")
+            rows.append({"tpep_pickup_datetime": pick,
+                         "tpep_dropoff_datetime": pick + pd.Timedelta(minutes=3 + day % 3),
+                         "trip_distance": 0.8, "pickup_latitude": t.pickup_lat,
+                         "pickup_longitude": t.pickup_lon, "dropoff_latitude": t.dropoff_lat,
+                         "dropoff_longitude": t.dropoff_lon})
+    sample = tmp_path / "sample.csv"
+    pd.DataFrame(rows).to_csv(sample, index=False)
+    seen: list[pd.Timestamp] = []
+    real = replay.replay_trips
+
+    def spy(net, t, *a, **kw):
+        seen.extend(t["pickup"])
+        return real(net, t, *a, **kw)
+
+    monkeypatch.setattr(replay, "replay_trips", spy)
+    root = tmp_path / "networks"
+    result = spatial.calibrate_spatial("g", sample, iterations=1, bands=1, root=root,
+                                       data_dir=data_dir, net_file=grid)
+    assert seen and max(seen) < pd.Timestamp("2015-01-22")  # the last week is held out
+    assert len(seen) == 2 * 4 * 21 and len(result.history) == 2
+    profile = load_spatial_profile("g", grid, root)
+    assert profile is not None and len(profile.edge_cell) > 0

@@ -1,0 +1,181 @@
+"""Held-out travel-time error of teleport, SUMO with the hourly profile and SUMO spatial.
+
+    PYTHONPATH=. python tools/heldout_error.py                 # both held-out splits
+    PYTHONPATH=. python tools/heldout_error.py --other-max 1000 --csv errors.csv
+
+Needs EVSUMO_DATA and the network ``--net`` (default manhattan) with its
+``networks/NAME/traffic.toml`` (hourly, "before") and ``traffic_spatial.toml`` (spatial, "after";
+its row is left out when the file is absent). Held-out splits (``evsumo.calibration.records``):
+the 2025-02 sample's trips picked up from ``--holdout-from`` on (default its last week, the
+rows ``evsumo net calibrate-spatial`` leaves out by default), and the Manhattan trips of another
+year's sample (``--other``; ``--other-max`` of them at random, seeded). Every trip is replayed in
+SUMO meso once per profile (``evsumo.calibration.replay``: recorded pick-up time of day, zone ends
+at random points of the zones, seed ``--seed``); the teleport model is Haversine × 1.38 at 11.21
+mph on the same snapped points; all models are scored on the trips every SUMO replay drove.
+
+Reference rows (no SUMO): "recorded distance / hour speed" is the recorded distance at the
+training split's median speed of the hour, what a model with perfect distances but one speed per
+hour scores; "log-linear on Haversine" is a least-squares fit of log duration on log Haversine
+miles, hour and zone dummies on the training split, the best a point-to-point model of the noisy
+zone ends does without a network. Prints markdown tables: overall, by hour group, by recorded
+distance band, each with trip counts, and the wall and CPU seconds of every replay.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+REPO = Path(__file__).resolve().parents[1]
+DISTANCE_BANDS = (0.1, 1.0, 2.0, 3.0, 5.0, np.inf)
+SAMPLE_2025 = "tlc/samples/yellow_tripdata_2025-02_sample5k.parquet"
+SAMPLE_2022 = "tlc/samples/yellow_tripdata_2022_sample10k.csv"
+
+
+def scores(model_s, rec_s, model_mi, rec_mi) -> dict:
+    """Duration MdAPE and median bias, distance MdAPE (%), trip count."""
+    rel_t, rel_d = model_s / rec_s - 1.0, model_mi / rec_mi - 1.0
+    return {"trips": int(rel_t.size), "duration_mdape": np.median(np.abs(rel_t)) * 100,
+            "duration_bias": np.median(rel_t) * 100,
+            "distance_mdape": np.median(np.abs(rel_d)) * 100 if rel_d.size else np.nan}
+
+
+def table(frame: pd.DataFrame, models: dict[str, tuple[str, str | None]], by: str | None):
+    """One row per (group, model) of :func:`scores`."""
+    rows = []
+    groups = [("all", frame)] if by is None else list(frame.groupby(by, observed=True))
+    for key, part in groups:
+        for name, (t_col, d_col) in models.items():
+            rec_mi = part["trip_distance_mi"].to_numpy(float)
+            mi = part[d_col].to_numpy(float) if d_col else np.full(len(part), np.nan)
+            row = scores(part[t_col].to_numpy(float), part["trip_duration_s"].to_numpy(float),
+                         mi, rec_mi)
+            rows.append({"group": str(key), "model": name, **row})
+    return pd.DataFrame(rows)
+
+
+def loglinear(train: pd.DataFrame, test: pd.DataFrame, hav) -> np.ndarray:
+    """Durations of ``test`` from a ridge-regularised log-linear fit on ``train``."""
+    zones = sorted(set(train["pickup_zone"]) | set(train["dropoff_zone"]))
+
+    def design(t: pd.DataFrame) -> np.ndarray:
+        h = hav(t)
+        cols = [np.ones(len(t)), np.log(np.maximum(h, 0.05))]
+        cols += [(t["hour"].to_numpy() == k).astype(float) for k in range(1, 24)]
+        cols += [(t["pickup_zone"].to_numpy() == z).astype(float)
+                 + (t["dropoff_zone"].to_numpy() == z).astype(float) for z in zones]
+        return np.column_stack(cols)
+
+    x = design(train)
+    ridge = np.eye(x.shape[1]) * 3.0
+    ridge[0, 0] = ridge[1, 1] = 0.0
+    beta = np.linalg.solve(x.T @ x + ridge, x.T @ np.log(train["trip_duration_s"].to_numpy()))
+    return np.exp(design(test) @ beta)
+
+
+def main(argv: list[str] | None = None) -> int:
+    sys.path.insert(0, str(REPO))
+    from evsumo.calibration.records import last_week, load_records, split_by_date
+    from evsumo.calibration.replay import replay_trips
+    from evsumo.calibration.spatial import HOUR_GROUP_NAMES, HOUR_GROUPS
+    from evsumo.geo import haversine_mi
+    from evsumo.network.build import resolve_net
+    from evsumo.network.traffic import load_profile, load_spatial_profile
+    from evsumo.travel.sumo_speed import EdgeSpeedFactors, HourlySpeedFactor
+    from evsumo.travel.teleport import TeleportTravel
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--net", default="manhattan")
+    ap.add_argument("--sample", default=SAMPLE_2025, help="sample split by date")
+    ap.add_argument("--holdout-from", default="", help="YYYY-MM-DD (default: last week)")
+    ap.add_argument("--other", default=SAMPLE_2022, help="another year's sample, held out whole"
+                    " ('' to skip)")
+    ap.add_argument("--other-max", type=int, default=2000, help="its trips at most (random)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--csv", type=Path, help="also write every table row here")
+    args = ap.parse_args(argv)
+    data = Path(os.environ["EVSUMO_DATA"])
+    zones_dir = data / "tlc" / "taxi_zones"
+    net = resolve_net(args.net, data)
+    hourly = load_profile(args.net, net)
+    spatial = load_spatial_profile(args.net, net)
+    if hourly is None:
+        raise SystemExit(f"no hourly profile for {args.net}: run `evsumo net calibrate-traffic`")
+    estimator = TeleportTravel("haversine", 1.38, 11.21)
+    records = load_records(data / args.sample, zones_dir, seed=args.seed)
+    cut = pd.Timestamp(args.holdout_from).to_pydatetime() if args.holdout_from \
+        else last_week(records)
+    train, week = split_by_date(records, cut)
+    splits = {f"{Path(args.sample).name} from {cut:%Y-%m-%d}": week}
+    if args.other:
+        other = load_records(data / args.other, zones_dir, seed=args.seed)
+        if len(other) > args.other_max:
+            pick = np.random.default_rng(args.seed).choice(len(other), args.other_max,
+                                                           replace=False)
+            other = other.iloc[np.sort(pick)]
+        splits[Path(args.other).name] = other
+
+    def hav(t: pd.DataFrame) -> np.ndarray:
+        return haversine_mi(t["pickup_lat"].to_numpy(), t["pickup_lon"].to_numpy(),
+                            t["dropoff_lat"].to_numpy(), t["dropoff_lon"].to_numpy())
+
+    train_mph = (train["trip_distance_mi"] / (train["trip_duration_s"] / 3600)).groupby(
+        train["hour"]).median()
+    profiles = {"SUMO hourly (before)": HourlySpeedFactor(hourly.speed_factor)}
+    if spatial is not None:
+        profiles["SUMO spatial (after)"] = EdgeSpeedFactors.from_profile(spatial)
+    print(f"network {net.name}; hourly: {hourly.path.name} ({hourly.describe()})")
+    if spatial is not None:
+        print(f"spatial: {spatial.path.name} ({spatial.describe()})")
+    out = []
+    for split, trips in splits.items():
+        trips = trips.reset_index(drop=True)
+        frame = trips.copy()
+        ok = np.ones(len(trips), bool)
+        for k, (name, speed) in enumerate(profiles.items()):
+            t0 = time.perf_counter()
+            r = replay_trips(net, trips, estimator, speed_factor=speed, seed=args.seed)
+            print(f"[{split}] {name}: {len(trips):,} trips replayed, {r.wall_s:.0f} s wall, "
+                  f"{r.cpu_s:.0f} s CPU, {r.unfinished} unfinished "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+            frame[f"m{k}_s"], frame[f"m{k}_mi"] = r.trips["sim_s"], r.trips["sim_mi"]
+            frame["tele_s"], frame["tele_mi"] = r.trips["tele_s"], r.trips["tele_mi"]
+            ok &= r.trips["ok"].to_numpy()
+        frame["ref_dist_s"] = (frame["trip_distance_mi"]
+                               / train_mph.reindex(frame["hour"]).to_numpy() * 3600)
+        frame["ref_loglin_s"] = loglinear(train, frame, hav)
+        frame = frame[ok]
+        frame["hours"] = pd.Categorical(
+            [HOUR_GROUP_NAMES[HOUR_GROUPS[h]] for h in frame["hour"]], HOUR_GROUP_NAMES)
+        frame["distance"] = pd.cut(frame["trip_distance_mi"], DISTANCE_BANDS, right=False,
+                                   labels=["0.1-1", "1-2", "2-3", "3-5", ">=5"])
+        models = {"teleport (Haversine x 1.38 / 11.21 mph)": ("tele_s", "tele_mi"),
+                  **{name: (f"m{k}_s", f"m{k}_mi") for k, name in enumerate(profiles)},
+                  "reference: recorded distance / hour speed": ("ref_dist_s", None),
+                  "reference: log-linear on Haversine": ("ref_loglin_s", None)}
+        for by, title in ((None, "all"), ("hours", "by local hour of pick-up"),
+                          ("distance", "by recorded distance (mi)")):
+            t = table(frame, models, by)
+            t.insert(0, "split", split)
+            t.insert(1, "by", title)
+            out.append(t)
+            print(f"\n### {split}: {title}\n")
+            print("| group | model | trips | duration MdAPE | median bias | distance MdAPE |")
+            print("|---|---|---:|---:|---:|---:|")
+            for row in t.itertuples():
+                dist = "" if np.isnan(row.distance_mdape) else f"{row.distance_mdape:.1f}%"
+                print(f"| {row.group} | {row.model} | {row.trips:,} | {row.duration_mdape:.1f}%"
+                      f" | {row.duration_bias:+.1f}% | {dist} |")
+    if args.csv:
+        pd.concat(out).to_csv(args.csv, index=False)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -259,3 +259,10 @@ def test_fit_uses_training_rows_only(tmp_path: Path, grid: Path, data_dir: Path,
     assert len(seen) == 2 * 4 * 21 and len(result.history) == 2
     profile = load_spatial_profile("g", grid, root)
     assert profile is not None and len(profile.edge_cell) > 0
+
+
+def test_cli_rejects_a_bad_holdout_date(capsys):
+    from evsumo.cli.main import main
+
+    code = main(["net", "calibrate-spatial", "g", "--trips", "x.csv", "--holdout-from", "soon"])
+    assert code == 2 and "--holdout-from 'soon'" in capsys.readouterr().err

@@ -36,6 +36,7 @@ REPO = Path(__file__).resolve().parents[1]
 DISTANCE_BANDS = (0.1, 1.0, 2.0, 3.0, 5.0, np.inf)
 SAMPLE_2025 = "tlc/samples/yellow_tripdata_2025-02_sample5k.parquet"
 SAMPLE_2022 = "tlc/samples/yellow_tripdata_2022_sample10k.csv"
+SAMPLE_2015 = "tlc/samples/yellow_tripdata_2015-01_sample1k.csv"
 
 
 def scores(model_s, rec_s, model_mi, rec_mi) -> dict:
@@ -46,16 +47,18 @@ def scores(model_s, rec_s, model_mi, rec_mi) -> dict:
             "distance_mdape": np.median(np.abs(rel_d)) * 100 if rel_d.size else np.nan}
 
 
-def table(frame: pd.DataFrame, models: dict[str, tuple[str, str | None]], by: str | None):
-    """One row per (group, model) of :func:`scores`."""
+def table(frame: pd.DataFrame, models: dict[str, tuple], by: str | None):
+    """One row per (group, model) of :func:`scores`; a model is (duration column, distance
+    column or None[, reference duration column, reference distance column]), the references
+    defaulting to the recorded values."""
     rows = []
     groups = [("all", frame)] if by is None else list(frame.groupby(by, observed=True))
     for key, part in groups:
-        for name, (t_col, d_col) in models.items():
-            rec_mi = part["trip_distance_mi"].to_numpy(float)
+        for name, (t_col, d_col, *ref) in models.items():
+            ref_t, ref_d = ref or ("trip_duration_s", "trip_distance_mi")
+            rec_mi = part[ref_d].to_numpy(float)
             mi = part[d_col].to_numpy(float) if d_col else np.full(len(part), np.nan)
-            row = scores(part[t_col].to_numpy(float), part["trip_duration_s"].to_numpy(float),
-                         mi, rec_mi)
+            row = scores(part[t_col].to_numpy(float), part[ref_t].to_numpy(float), mi, rec_mi)
             rows.append({"group": str(key), "model": name, **row})
     return pd.DataFrame(rows)
 
@@ -97,6 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--other", default=SAMPLE_2022, help="another year's sample, held out whole"
                     " ('' to skip)")
     ap.add_argument("--other-max", type=int, default=2000, help="its trips at most (random)")
+    ap.add_argument("--exact", default=SAMPLE_2015, help="a sample with recorded coordinates "
+                    "(no zone noise), held out whole ('' to skip)")
+    ap.add_argument("--noise-floor", action="store_true",
+                    help="also replay the zone splits with the points drawn again (seed + 1): "
+                         "the error of SUMO against itself is the floor zone ends alone give")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--csv", type=Path, help="also write every table row here")
     args = ap.parse_args(argv)
@@ -120,6 +128,16 @@ def main(argv: list[str] | None = None) -> int:
                                                            replace=False)
             other = other.iloc[np.sort(pick)]
         splits[Path(args.other).name] = other
+    if args.exact:
+        splits[f"{Path(args.exact).name} (recorded coordinates)"] = load_records(
+            data / args.exact, zones_dir, seed=args.seed)
+    redraw = {}
+    if args.noise_floor:
+        again = load_records(data / args.sample, zones_dir, seed=args.seed + 1)
+        redraw[next(iter(splits))] = again[again["pickup"] >= pd.Timestamp(cut)]
+        if args.other:
+            other2 = load_records(data / args.other, zones_dir, seed=args.seed + 1)
+            redraw[Path(args.other).name] = other2.loc[other.index]
 
     def hav(t: pd.DataFrame) -> np.ndarray:
         return haversine_mi(t["pickup_lat"].to_numpy(), t["pickup_lon"].to_numpy(),
@@ -147,6 +165,13 @@ def main(argv: list[str] | None = None) -> int:
             frame[f"m{k}_s"], frame[f"m{k}_mi"] = r.trips["sim_s"], r.trips["sim_mi"]
             frame["tele_s"], frame["tele_mi"] = r.trips["tele_s"], r.trips["tele_mi"]
             ok &= r.trips["ok"].to_numpy()
+        if split in redraw:  # the last profile again, on points drawn again in the same zones
+            again = redraw[split].reset_index(drop=True)
+            r = replay_trips(net, again, estimator, speed_factor=speed, seed=args.seed)
+            print(f"[{split}] {name} on redrawn points: {r.wall_s:.0f} s wall, "
+                  f"{r.cpu_s:.0f} s CPU", flush=True)
+            frame["redraw_s"], frame["redraw_mi"] = r.trips["sim_s"], r.trips["sim_mi"]
+            ok &= r.trips["ok"].to_numpy()
         frame["ref_dist_s"] = (frame["trip_distance_mi"]
                                / train_mph.reindex(frame["hour"]).to_numpy() * 3600)
         frame["ref_loglin_s"] = loglinear(train, frame, hav)
@@ -159,6 +184,9 @@ def main(argv: list[str] | None = None) -> int:
                   **{name: (f"m{k}_s", f"m{k}_mi") for k, name in enumerate(profiles)},
                   "reference: recorded distance / hour speed": ("ref_dist_s", None),
                   "reference: log-linear on Haversine": ("ref_loglin_s", None)}
+        if split in redraw:  # scored against the first draw's SUMO times, not the records
+            models[f"floor: {name}, redrawn ends vs first draw"] = (
+                "redraw_s", "redraw_mi", f"m{k}_s", f"m{k}_mi")
         for by, title in ((None, "all"), ("hours", "by local hour of pick-up"),
                           ("distance", "by recorded distance (mi)")):
             t = table(frame, models, by)

@@ -17,10 +17,11 @@ from evsumo.paths import command_line_input
 
 
 def register(subparsers) -> None:
-    """Add ``net build``, ``net info`` and ``net calibrate-traffic`` to the command line."""
+    """Add ``net build``, ``net info``, ``net calibrate-traffic`` and ``net calibrate-spatial``
+    to the command line."""
     net = subparsers.add_parser("net", help="build and inspect SUMO road networks")
     sub = net.add_subparsers(dest="net_command", required=True,
-                             metavar="{build,info,calibrate-traffic}")
+                             metavar="{build,info,calibrate-traffic,calibrate-spatial}")
 
     build = sub.add_parser(
         "build", help="build a region's network from OSM (cached until source or recipe change)",
@@ -44,6 +45,7 @@ def register(subparsers) -> None:
     info.add_argument("--networks", type=Path, metavar="DIR")
     info.set_defaults(func=_info)
     _add_calibrate_traffic(sub)
+    _add_calibrate_spatial(sub)
 
 
 def _build(args: argparse.Namespace) -> int:
@@ -112,6 +114,60 @@ def _cmd_calibrate_traffic(args: argparse.Namespace) -> int:
                                iterations=args.iterations, background_peak=args.background_peak,
                                budget_s=args.time_budget_min * 60.0, root=args.networks,
                                seed=args.seed, log=note_printer(args))
+    print(result.summary())
+    print(f"written: {result.path}")
+    return 0
+
+
+def _add_calibrate_spatial(subparsers) -> None:
+    p = subparsers.add_parser(
+        "calibrate-spatial",
+        help="fit a speed factor per road class x area x hour group to recorded TLC durations",
+        description="Replay the TLC sample's training trips (pick-ups before --holdout-from) in "
+        "SUMO meso and fit, over --iterations replays, a speed factor per local hour and per "
+        "cell (road class x area of Manhattan taxi zones) and hour group to the recorded trip "
+        "durations, starting from networks/NAME/traffic.toml's hourly factors; write "
+        "networks/NAME/traffic_spatial.toml, which `run` and `compare` then apply to the edges' "
+        "maximum speeds (instead of the hourly vehicle speed factor). The held-out rows are "
+        "dropped before the fit starts; tools/heldout_error.py scores them.")
+    p.add_argument("name", help="network name under networks/ (e.g. manhattan)")
+    p.add_argument("--trips", required=True, metavar="SAMPLE",
+                   help="TLC trip file (a relative path is looked for in the current folder, "
+                        "then in $EVSUMO_DATA), e.g. "
+                        "tlc/samples/yellow_tripdata_2025-02_sample5k.parquet")
+    p.add_argument("--holdout-from", default="", metavar="YYYY-MM-DD",
+                   help="pick-ups from this date on are held out (default: the sample's last "
+                        "7 days)")
+    p.add_argument("--iterations", type=int, default=5, help="update steps (each one replay)")
+    p.add_argument("--bands", type=int, default=8,
+                   help="bands of taxi zones along the island (x 2 sides = areas)")
+    p.add_argument("--cell-prior", type=float, default=10.0, metavar="TRIPS",
+                   help="shrinkage of a cell towards its hour's factor, in trips' weight")
+    p.add_argument("--hour-prior", type=float, default=20.0, metavar="TRIPS",
+                   help="shrinkage of an hour towards its hour group, in trips")
+    p.add_argument("--networks", type=Path, metavar="DIR", help="folder of regions")
+    p.add_argument("--seed", type=int, default=1, help="random points in the zones, SUMO seed")
+    p.set_defaults(func=_cmd_calibrate_spatial)
+
+
+def _cmd_calibrate_spatial(args: argparse.Namespace) -> int:
+    from datetime import datetime
+
+    from evsumo.calibration.spatial import calibrate_spatial
+    from evsumo.errors import EvsumoError
+
+    holdout = None
+    if args.holdout_from:
+        try:
+            holdout = datetime.fromisoformat(args.holdout_from)
+        except ValueError:
+            raise EvsumoError(f"--holdout-from {args.holdout_from!r}: expected YYYY-MM-DD") \
+                from None
+    trips = command_line_input(args.trips, "--trips")
+    result = calibrate_spatial(args.name, trips, holdout_from=holdout,
+                               iterations=args.iterations, bands=args.bands,
+                               cell_prior=args.cell_prior, hour_prior=args.hour_prior,
+                               root=args.networks, seed=args.seed, log=note_printer(args))
     print(result.summary())
     print(f"written: {result.path}")
     return 0

@@ -60,6 +60,23 @@ def test_shrinkage_moves_a_sparse_cell_less():
     assert new.factor[0, g] < new.factor[1, g] < 1.0 < new.factor[2, g]
 
 
+def test_rounds_do_not_wear_the_shrinkage_away():
+    """A residual that persists (the cell's factor does not change the error) must not push a
+    sparse cell to the bounds over many rounds."""
+    n = 1005
+    shares = np.zeros((n, 2))
+    shares[:1000, 0] = 1.0
+    shares[1000:, 1] = 1.0  # 5 trips
+    errors = np.zeros(n)
+    errors[1000:] = math.log(1.5)
+    model = CellModel.start([1.0] * 24, cells=2)
+    factors = []
+    for _ in range(40):
+        model = update(model, shares, np.full(n, 12), errors, cell_prior=10.0, hour_prior=0.0)
+        factors.append(model.factor[1, model.hour_group[12]])
+    assert 0.5 < factors[-1] < 1.0 and factors[-1] == pytest.approx(factors[19], rel=1e-3)
+
+
 def test_hour_without_trips_shrinks_to_its_group():
     model = CellModel.start([1.0] * 24, cells=1)
     errors = np.r_[np.full(50, math.log(1.2)), np.zeros(50)]  # hour 17 slow, 18 exact

@@ -17,7 +17,12 @@ Reference rows (no SUMO): "recorded distance / hour speed" is the recorded dista
 training split's median speed of the hour, what a model with perfect distances but one speed per
 hour scores; "log-linear on Haversine" is a least-squares fit of log duration on log Haversine
 miles, hour and zone dummies on the training split, the best a point-to-point model of the noisy
-zone ends does without a network. Prints markdown tables: overall, by hour group, by recorded
+zone ends does without a network. "diagnostic: ... x recorded / SUMO miles" is the last SUMO
+profile's duration scaled by recorded over driven miles: its error with the distance error taken
+out. With ``--noise-floor``, "floor: ..." is SUMO on the same trips with the zone ends drawn
+again, scored against the first draw: the error that zone ends alone give a model that is
+exact between exact points, and "mean of both draws" scores the mean of the two SUMO times (less
+of SUMO's own per-trip spread). Prints markdown tables: overall, by hour group, by recorded
 distance band, each with trip counts, and the wall and CPU seconds of every replay.
 """
 
@@ -184,9 +189,17 @@ def main(argv: list[str] | None = None) -> int:
                   **{name: (f"m{k}_s", f"m{k}_mi") for k, name in enumerate(profiles)},
                   "reference: recorded distance / hour speed": ("ref_dist_s", None),
                   "reference: log-linear on Haversine": ("ref_loglin_s", None)}
+        last = len(profiles) - 1  # diagnostic: the last profile's speed on recorded miles
+        frame["speed_only_s"] = frame[f"m{last}_s"] * frame["trip_distance_mi"] / frame[
+            f"m{last}_mi"]
+        models[f"diagnostic: {list(profiles)[last]} x recorded / SUMO miles"] = (
+            "speed_only_s", None)
         if split in redraw:  # scored against the first draw's SUMO times, not the records
             models[f"floor: {name}, redrawn ends vs first draw"] = (
                 "redraw_s", "redraw_mi", f"m{k}_s", f"m{k}_mi")
+            frame["two_draws_s"] = (frame[f"m{k}_s"] + frame["redraw_s"]) / 2
+            frame["two_draws_mi"] = (frame[f"m{k}_mi"] + frame["redraw_mi"]) / 2
+            models[f"diagnostic: {name}, mean of both draws"] = ("two_draws_s", "two_draws_mi")
         for by, title in ((None, "all"), ("hours", "by local hour of pick-up"),
                           ("distance", "by recorded distance (mi)")):
             t = table(frame, models, by)

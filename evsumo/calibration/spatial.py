@@ -16,10 +16,12 @@ The fit (:func:`calibrate_spatial`), on the **training** rows only
 3. hours: ``base[h]`` moves by the hour's mean error, shrunk towards its hour group's mean
    (``hour_prior`` trips' weight) — this alone turns the speed calibration into a duration one;
 4. cells (:func:`update`): the trip's error left after its hour's mean is attributed to the
-   cells its route crossed by **time share** (edge length / current edge speed); a cell moves by
-   the share-weighted mean of those residuals, shrunk towards 0 (= the hour's factor) with a
-   prior of ``cell_prior`` trips: ``d = Σ s r / (Σ s + prior)``; all steps divided by the
-   duration-factor elasticity (:data:`ELASTICITY`: junction waits do not scale with speed);
+   cells its route crossed by **time share** (edge length / current edge speed); a cell's log
+   factor moves by the share-weighted mean of those residuals, and the new level is shrunk
+   towards 0 (= the hour's factor) by ``W / (W + cell_prior)``, ``W`` = the cell's summed
+   time share (trips' weight), so a sparse cell stays near its hour's factor however many
+   rounds run; steps are divided by the duration-factor elasticity (:data:`ELASTICITY`:
+   junction waits do not scale with speed);
 5. repeat for ``iterations`` replays; the model with the lowest training MdAPE is written to
    ``networks/NAME/traffic_spatial.toml`` with the network's SHA-256.
 """
@@ -135,9 +137,11 @@ def update(model: CellModel, shares: np.ndarray, hours: np.ndarray, errors: np.n
         sel = groups == g
         weight = shares[sel].sum(axis=0)
         total = (shares[sel] * residual[sel, None]).sum(axis=0)
-        step = np.divide(total, weight + cell_prior, out=np.zeros_like(total),
+        raw = np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
+        level = np.log(factor[:, g]) - raw / elasticity
+        keep = np.divide(weight, weight + cell_prior, out=np.zeros_like(weight),
                          where=weight + cell_prior > 0)
-        factor[:, g] = factor[:, g] * np.exp(-step / elasticity)
+        factor[:, g] = np.exp(keep * level)  # the level, not the step, is shrunk
     return CellModel(base, np.clip(factor, lo, hi), model.hour_group.copy())
 
 
@@ -259,7 +263,7 @@ def _write(path: Path, name: str, net_file: Path, trips_file: Path, holdout_from
         f"base_factor = {arr(model.base)}",
         "",
         "[fit]  # per replay of the training trips",
-        *(f"{col} = {arr(history[col], '{:.3f}')}" for col in history.columns),
+        *(f"{col} = {arr(history[col], '{:g}')}" for col in history.columns),
         "",
         "[areas]  # area index -> Manhattan taxi zone ids",
         *(f'"{a}" = {arr(z, "{:d}")}' for a, z in sorted(area_zones.items())),

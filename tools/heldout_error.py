@@ -21,7 +21,9 @@ zone ends does without a network. "diagnostic: ... x recorded / SUMO miles" is t
 profile's duration scaled by recorded over driven miles: its error with the distance error taken
 out. With ``--noise-floor``, "floor: ..." is SUMO on the same trips with the zone ends drawn
 again, scored against the first draw: the error that zone ends alone give a model that is
-exact between exact points, and "mean of both draws" scores the mean of the two SUMO times (less
+exact between exact points; "zone-end noise x one-speed-per-hour noise" multiplies each trip's
+"recorded distance / hour speed" time by its redrawn / first SUMO ratio (both noises on one trip),
+and "mean of both draws" scores the mean of the two SUMO times (less
 of SUMO's own per-trip spread). Prints markdown tables: overall, by hour group, by recorded
 distance band, each with trip counts, and the wall and CPU seconds of every replay.
 """
@@ -49,7 +51,8 @@ def scores(model_s, rec_s, model_mi, rec_mi) -> dict:
     rel_t, rel_d = model_s / rec_s - 1.0, model_mi / rec_mi - 1.0
     return {"trips": int(rel_t.size), "duration_mdape": np.median(np.abs(rel_t)) * 100,
             "duration_bias": np.median(rel_t) * 100,
-            "distance_mdape": np.median(np.abs(rel_d)) * 100 if rel_d.size else np.nan}
+            "distance_mdape": np.median(np.abs(rel_d)) * 100 if rel_d.size else np.nan,
+            "distance_bias": np.median(rel_d) * 100 if rel_d.size else np.nan}
 
 
 def table(frame: pd.DataFrame, models: dict[str, tuple], by: str | None):
@@ -169,14 +172,15 @@ def main(argv: list[str] | None = None) -> int:
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
             frame[f"m{k}_s"], frame[f"m{k}_mi"] = r.trips["sim_s"], r.trips["sim_mi"]
             frame["tele_s"], frame["tele_mi"] = r.trips["tele_s"], r.trips["tele_mi"]
-            ok &= r.trips["ok"].to_numpy()
+            ok &= r.trips["ok"].to_numpy() & (r.trips["sim_s"] > 0).to_numpy() & (
+                r.trips["sim_mi"] > 0).to_numpy()
         if split in redraw:  # the last profile again, on points drawn again in the same zones
             again = redraw[split].reset_index(drop=True)
             r = replay_trips(net, again, estimator, speed_factor=speed, seed=args.seed)
             print(f"[{split}] {name} on redrawn points: {r.wall_s:.0f} s wall, "
                   f"{r.cpu_s:.0f} s CPU", flush=True)
             frame["redraw_s"], frame["redraw_mi"] = r.trips["sim_s"], r.trips["sim_mi"]
-            ok &= r.trips["ok"].to_numpy()
+            ok &= r.trips["ok"].to_numpy() & (r.trips["sim_s"] > 0).to_numpy()
         frame["ref_dist_s"] = (frame["trip_distance_mi"]
                                / train_mph.reindex(frame["hour"]).to_numpy() * 3600)
         frame["ref_loglin_s"] = loglinear(train, frame, hav)
@@ -197,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         if split in redraw:  # scored against the first draw's SUMO times, not the records
             models[f"floor: {name}, redrawn ends vs first draw"] = (
                 "redraw_s", "redraw_mi", f"m{k}_s", f"m{k}_mi")
+            frame["both_noises_s"] = frame["ref_dist_s"] * frame["redraw_s"] / frame[f"m{k}_s"]
+            models["floor: zone-end noise x one-speed-per-hour noise"] = ("both_noises_s", None)
             frame["two_draws_s"] = (frame[f"m{k}_s"] + frame["redraw_s"]) / 2
             frame["two_draws_mi"] = (frame[f"m{k}_mi"] + frame["redraw_mi"]) / 2
             models[f"diagnostic: {name}, mean of both draws"] = ("two_draws_s", "two_draws_mi")
@@ -207,12 +213,14 @@ def main(argv: list[str] | None = None) -> int:
             t.insert(1, "by", title)
             out.append(t)
             print(f"\n### {split}: {title}\n")
-            print("| group | model | trips | duration MdAPE | median bias | distance MdAPE |")
-            print("|---|---|---:|---:|---:|---:|")
+            print("| group | model | trips | duration MdAPE | median bias | distance MdAPE "
+                  "| median bias |")
+            print("|---|---|---:|---:|---:|---:|---:|")
             for row in t.itertuples():
-                dist = "" if np.isnan(row.distance_mdape) else f"{row.distance_mdape:.1f}%"
+                dist = ("| |" if np.isnan(row.distance_mdape) else
+                        f"| {row.distance_mdape:.1f}% | {row.distance_bias:+.1f}% |")
                 print(f"| {row.group} | {row.model} | {row.trips:,} | {row.duration_mdape:.1f}%"
-                      f" | {row.duration_bias:+.1f}% | {dist} |")
+                      f" | {row.duration_bias:+.1f}% {dist}")
     if args.csv:
         pd.concat(out).to_csv(args.csv, index=False)
     return 0

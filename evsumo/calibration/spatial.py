@@ -22,8 +22,9 @@ The fit (:func:`calibrate_spatial`), on the **training** rows only
    time share (trips' weight), so a sparse cell stays near its hour's factor however many
    rounds run; steps are divided by the duration-factor elasticity (:data:`ELASTICITY`:
    junction waits do not scale with speed);
-5. repeat for ``iterations`` replays; the model with the lowest training MdAPE is written to
-   ``networks/NAME/traffic_spatial.toml`` with the network's SHA-256.
+5. repeat for ``iterations`` replays; the model with the lowest training MdAPE (or the last,
+   ``keep="last"``) is written to ``networks/NAME/traffic_spatial.toml`` with the network's
+   SHA-256.
 """
 
 from __future__ import annotations
@@ -234,7 +235,7 @@ class SpatialResult:
         """The per-iteration table and what was kept."""
         lines = [f"{self.train_trips:,} training trips; per replay (training split):",
                  self.history.to_string(index=False, float_format=lambda v: f"{v:.1f}"),
-                 f"kept iteration {self.best} (lowest training MdAPE); "
+                 f"kept iteration {self.best}; "
                  f"wall time {self.wall_s / 60:.1f} min", *self.notes]
         return "\n".join(lines)
 
@@ -295,11 +296,14 @@ def edge_speed_factors(model: CellModel, cells: NetworkCells):
 
 def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | None = None,
                       iterations: int = 5, bands: int = 8, cell_prior: float = 10.0,
-                      hour_prior: float = 20.0, root: Path | None = None, seed: int = 1,
+                      hour_prior: float = 20.0, keep: str = "best", root: Path | None = None,
+                      seed: int = 1,
                       data_dir: Path | None = None, net_file: Path | None = None,
                       log: Callable[[str], None] | None = None) -> SpatialResult:
     """Fit ``networks/NAME/traffic_spatial.toml`` on the training split of ``trips`` (the
-    pick-ups before ``holdout_from``, default: all but the sample's last week)."""
+    pick-ups before ``holdout_from``, default: all but the sample's last week). ``keep``:
+    ``best`` writes the round with the lowest training MdAPE (round 0, the start, when no
+    update helps), ``last`` the last round's model."""
     from evsumo.calibration.records import last_week, load_records, split_by_date
     from evsumo.calibration.replay import replay_trips
     from evsumo.demand.zones import TaxiZones
@@ -311,6 +315,8 @@ def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | 
     say = log or (lambda _msg: None)
     if iterations < 1 or bands < 1 or cell_prior < 0 or hour_prior < 0:
         raise EvsumoError("need iterations >= 1, bands >= 1 and priors >= 0")
+    if keep not in ("best", "last"):
+        raise EvsumoError(f"keep must be 'best' or 'last', got {keep!r}")
     if data_dir is None and os.environ.get("EVSUMO_DATA"):
         data_dir = Path(os.environ["EVSUMO_DATA"])
     if data_dir is None:
@@ -377,7 +383,7 @@ def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | 
         model = update(model, shares, hours[ok], err, cell_prior=cell_prior,
                        hour_prior=hour_prior)
     history = pd.DataFrame(rows)
-    best = int(history["mdape_pct"].idxmin())
+    best = int(history["mdape_pct"].idxmin()) if keep == "best" else iterations
     path = spatial_path(name, root)
     area_zones: dict[int, list[int]] = {}
     for z, a in sorted(area_of_zone.items()):

@@ -145,6 +145,9 @@ def _add_calibrate_spatial(subparsers) -> None:
                    help="shrinkage of a cell towards its hour's factor, in trips' weight")
     p.add_argument("--hour-prior", type=float, default=20.0, metavar="TRIPS",
                    help="shrinkage of an hour towards its hour group, in trips")
+    p.add_argument("--keep", choices=("best", "last"), default="best",
+                   help="write the round with the lowest training MdAPE (default; round 0 = "
+                        "the hourly start when no update helps) or the last round")
     p.add_argument("--networks", type=Path, metavar="DIR", help="folder of regions")
     p.add_argument("--seed", type=int, default=1, help="random points in the zones, SUMO seed")
     p.set_defaults(func=_cmd_calibrate_spatial)
@@ -167,7 +170,8 @@ def _cmd_calibrate_spatial(args: argparse.Namespace) -> int:
     result = calibrate_spatial(args.name, trips, holdout_from=holdout,
                                iterations=args.iterations, bands=args.bands,
                                cell_prior=args.cell_prior, hour_prior=args.hour_prior,
-                               root=args.networks, seed=args.seed, log=note_printer(args))
+                               keep=args.keep, root=args.networks, seed=args.seed,
+                               log=note_printer(args))
     print(result.summary())
     print(f"written: {result.path}")
     return 0

@@ -283,3 +283,11 @@ def test_cli_rejects_a_bad_holdout_date(capsys):
 
     code = main(["net", "calibrate-spatial", "g", "--trips", "x.csv", "--holdout-from", "soon"])
     assert code == 2 and "--holdout-from 'soon'" in capsys.readouterr().err
+
+
+def test_routing_sees_each_edges_factor():
+    base = [1.0] * 24
+    base[8] = 0.5
+    f = EdgeSpeedFactors({"w": 0, "e": 1}, base, [[0.4] * 5, [2.0] * 5], spatial.HOUR_GROUPS)
+    assert f.edge_factors(["w", "e", "other"], 8 * 3600.0) == pytest.approx([0.2, 1.0, 0.5])
+    assert HourlySpeedFactor(base).edge_factors(["w"], 8 * 3600.0) == 0.5

@@ -538,7 +538,7 @@ class SumoTravel(TravelModel):
         self._router.refresh(
             self._sumo_t,
             lambda: np.fromiter((edge.getLastStepMeanSpeed(e) for e in ids), float, len(ids)),
-            self.speed_factor.factor_at(self._sumo_t))
+            self.speed_factor.edge_factors(ids, self._sumo_t))  # per edge with a spatial profile
 
     def _route(self, o_edge: str, o_pos: float, d_edge: str, d_pos: float) -> tuple[str, ...]:
         """Edges from (o_edge, o_pos) to (d_edge, d_pos); empty when unroutable."""

@@ -170,17 +170,17 @@ class FleetRouter:
     # ------------------------------------------------------------------ weights
 
     def refresh(self, now_s: float, mean_speed: Callable[[], np.ndarray],
-                speed_factor: float) -> bool:
+                speed_factor: float | np.ndarray) -> bool:
         """Re-read the edge times if ``interval_s`` has passed since the last read (or there
         was none): ``mean_speed()`` gives SUMO's last-step mean speed per edge (m/s; free
-        flow on an empty edge). Returns whether the weights changed; the cache is then
-        emptied."""
+        flow on an empty edge); ``speed_factor``: one for all edges or one per edge (a spatial
+        profile). Returns whether the weights changed; the cache is then emptied."""
         if now_s < self._updated_s + self.interval_s:
             return False
         g = self.graph
         free = g.speed * speed_factor
         seen = np.asarray(mean_speed(), float)
-        slowed = seen < g.speed * min(speed_factor, 1.0) - _SLOWER_MPS
+        slowed = seen < g.speed * np.minimum(speed_factor, 1.0) - _SLOWER_MPS
         speed = np.where(slowed, np.maximum(seen, MIN_SPEED_MPS), free)
         g.set_weights(g.length / speed)
         self._trees.clear()

@@ -23,6 +23,8 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
+import numpy as np
+
 from evsumo.errors import EvsumoError
 
 #: factors the calibration may choose; SUMO's default spread clips vehicle factors at 0.2-2.
@@ -54,6 +56,10 @@ class HourlySpeedFactor:
         if self.hourly is None:
             return 1.0
         return self.hourly[int((self.start_s + sumo_time_s) // 3600) % 24]
+
+    def edge_factors(self, edge_ids: Sequence[str], sumo_time_s: float) -> float:
+        """The factor of every edge at ``sumo_time_s``: the same for all, the hour's."""
+        return self.factor_at(sumo_time_s)
 
     def apply(self, sumo, sumo_time_s: float, types: Sequence[str]) -> None:
         """Set ``types``' speed factor through ``sumo`` (libsumo/traci) if the hour's differs."""
@@ -124,6 +130,13 @@ class EdgeSpeedFactors:
         hour = self._local_hour(sumo_time_s)
         cell = self.edge_cell.get(edge, -1)
         return self.base[hour] * (self.table[cell][self.hour_group[hour]] if cell >= 0 else 1.0)
+
+    def edge_factors(self, edge_ids: Sequence[str], sumo_time_s: float) -> np.ndarray:
+        """The total factor of each of ``edge_ids`` at ``sumo_time_s`` (for routing weights)."""
+        hour = self._local_hour(sumo_time_s)
+        base, group = self.base[hour], self.hour_group[hour]
+        return np.array([base * (self.table[c][group] if (c := self.edge_cell.get(e, -1)) >= 0
+                                 else 1.0) for e in edge_ids])
 
     def apply(self, sumo, sumo_time_s: float, types: Sequence[str]) -> None:
         """Set the edges' maximum speeds through ``sumo`` when the local hour changes (only the

@@ -114,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="also replay the zone splits with the points drawn again (seed + 1): "
                          "the error of SUMO against itself is the floor zone ends alone give")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--routing", default="", help="sumo.routing of the replays (default: "
+                    "SumoTravel's; the docs' figures: astar)")
     ap.add_argument("--csv", type=Path, help="also write every table row here")
     args = ap.parse_args(argv)
     data = Path(os.environ["EVSUMO_DATA"])
@@ -166,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
         ok = np.ones(len(trips), bool)
         for k, (name, speed) in enumerate(profiles.items()):
             t0 = time.perf_counter()
-            r = replay_trips(net, trips, estimator, speed_factor=speed, seed=args.seed)
+            r = replay_trips(net, trips, estimator, speed_factor=speed, seed=args.seed,
+                             routing=args.routing or None)
             print(f"[{split}] {name}: {len(trips):,} trips replayed, {r.wall_s:.0f} s wall, "
                   f"{r.cpu_s:.0f} s CPU, {r.unfinished} unfinished "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
@@ -176,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
                 r.trips["sim_mi"] > 0).to_numpy()
         if split in redraw:  # the last profile again, on points drawn again in the same zones
             again = redraw[split].reset_index(drop=True)
-            r = replay_trips(net, again, estimator, speed_factor=speed, seed=args.seed)
+            r = replay_trips(net, again, estimator, speed_factor=speed, seed=args.seed,
+                             routing=args.routing or None)
             print(f"[{split}] {name} on redrawn points: {r.wall_s:.0f} s wall, "
                   f"{r.cpu_s:.0f} s CPU", flush=True)
             frame["redraw_s"], frame["redraw_mi"] = r.trips["sim_s"], r.trips["sim_mi"]

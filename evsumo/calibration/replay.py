@@ -45,14 +45,16 @@ class Replay:
 def replay_trips(net_file: Path, trips: pd.DataFrame, estimator: TeleportTravel, *,
                  speed_factor: HourlySpeedFactor | EdgeSpeedFactors | None = None,
                  background: BackgroundTraffic | None = None, seed: int = 1,
-                 step_s: float = 5.0, mode: str = "meso",
+                 step_s: float = 5.0, mode: str = "meso", routing: str | None = None,
                  log: Callable[[str], None] | None = None) -> Replay:
     """Drive every trip of ``trips`` (pickup/dropoff lat/lon, ``depart_s`` = seconds after
-    local midnight) in one SUMO run; trips with an end off the network get ``ok`` False."""
+    local midnight) in one SUMO run; trips with an end off the network get ``ok`` False.
+    ``routing``: ``sumo.routing`` (None: SumoTravel's default)."""
     started, cpu0 = time.perf_counter(), time.process_time()
     say = log or (lambda _msg: None)
     travel = SumoTravel(net_file, estimator, mode=mode, step_s=step_s, seed=seed,
-                        background=background, speed_factor=speed_factor)
+                        background=background, speed_factor=speed_factor,
+                        **({"routing": routing} if routing else {}))
     env = simpy.Environment()
     travel.start(env, None)
     n = len(trips)

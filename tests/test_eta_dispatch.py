@@ -92,6 +92,13 @@ def test_power_of_d_takes_the_d_earliest_arrivals(jam):
     assert matched_car([A, B, C], "network", *d2)[0] == 2
 
 
+def test_power_of_d_looks_for_its_earliest_arrivals_among_more_cars_than_d(jam):
+    # d = 1 with K = 1 would time only A, the nearest by the estimate; the pool of 2 d finds B
+    one = ["matching.policy='power_of_d'", "matching.d=1", "matching.eta_candidates=1"]
+    assert matched_car([A, B, C], "estimate", *one)[0] == 0
+    assert matched_car([A, B, C], "network", *one)[0] == 1
+
+
 def test_the_pickup_leg_carries_the_network_eta_it_was_chosen_on(jam):
     _, sim = matched_car([A, B, C], "network", "matching.policy='closest'")
     sim.env.run(until=600)
@@ -129,7 +136,7 @@ def test_the_pickup_cap_uses_network_times(jam):
 
 def test_each_request_times_a_bounded_number_of_cars(jam):
     # 30 cars in a row south of the pickup: 3 nearest by the estimate (+ 3 nearest feasible,
-    # the same cars here); power-of-d re-ranks at least its d
+    # the same cars here); power-of-d re-ranks at least 2 d
     cars = [(LAT0 - 0.001 * (i + 1), LON0, 0.9) for i in range(30)]
     matched_car(cars, "network", "matching.policy='closest'", "matching.eta_candidates=3")
     matched_car(cars, "network", "matching.policy='power_of_d'", "matching.d=5",
@@ -138,7 +145,7 @@ def test_each_request_times_a_bounded_number_of_cars(jam):
     empty = [(lat, lon, 0.0) for lat, lon, _ in cars]
     matched_car(empty, "network", "matching.policy='closest_available'",
                 "matching.eta_candidates=3")
-    assert jam.asked == [3, 5, 3]
+    assert jam.asked == [3, 10, 3]
 
 
 def test_cars_beyond_the_candidates_are_not_matched(jam):

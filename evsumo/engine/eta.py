@@ -55,23 +55,23 @@ def has_own(travel: TravelModel, method: str) -> bool:
 
 def matching_eta(scenario: Scenario, travel: TravelModel, counters: dict) -> MatchingEta | None:
     """The re-ranker of ``matching.eta = "network"`` (None for ``"estimate"``, or for a travel
-    model whose ``eta_to`` is the seam's default); power-of-d re-ranks at least its ``ceil(d)``
-    nearest cars."""
+    model whose ``eta_to`` is the seam's default); power-of-d re-ranks at least twice its
+    ``ceil(d)``: its d earliest arrivals are then looked for among more cars than d."""
     m = scenario.matching
     if m.eta != "network" or not has_own(travel, "eta_to"):
         return None
-    k = max(m.eta_candidates, math.ceil(m.d)) if m.policy == "power_of_d" else m.eta_candidates
+    k = max(m.eta_candidates, 2 * math.ceil(m.d)) if m.policy == "power_of_d" else m.eta_candidates
     return MatchingEta(travel, k, counters)
 
 
 def charging_eta(scenario: Scenario, travel: TravelModel, counters: dict) -> ChargingEta | None:
     """The re-ranker of ``charging.eta = "network"`` (None for ``"estimate"``, or for a travel
     model whose ``eta_from`` is the seam's default); the power-of-d charger choice re-ranks at
-    least its ``charger_d`` nearest stations."""
+    least twice its ``charger_d`` nearest stations."""
     c = scenario.charging
     if c.eta != "network" or not has_own(travel, "eta_from"):
         return None
-    k = (max(c.eta_candidates, c.charger_d) if c.charger_choice == "power_of_d"
+    k = (max(c.eta_candidates, 2 * c.charger_d) if c.charger_choice == "power_of_d"
          else c.eta_candidates)
     return ChargingEta(travel, k, counters)
 

@@ -140,7 +140,7 @@ class MatchingSection:
                   "over the network now; docs/model.md, Network ETAs)",
                   choices=("estimate", "network"))
     eta_candidates: int = _f(10, "eta = 'network': cars re-ranked per request, the nearest by "
-                             "the estimate and the nearest feasible ones (at least ceil(d) "
+                             "the estimate and the nearest feasible ones (at least 2 ceil(d) "
                              "with power_of_d)", within(1, MAX_ETA_CANDIDATES))
 
 
@@ -174,7 +174,7 @@ class ChargingSection:
                   "their travel time over the network now; docs/model.md, Network ETAs)",
                   choices=("estimate", "network"))
     eta_candidates: int = _f(5, "eta = 'network': stations re-ranked per car sent, the nearest "
-                             "and the nearest available ones (at least charger_d with "
+                             "and the nearest available ones (at least 2 charger_d with "
                              "power_of_d)", within(1, MAX_ETA_CANDIDATES))
 
 

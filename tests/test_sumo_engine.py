@@ -151,7 +151,8 @@ def test_cars_sumo_removes_inside_a_step_fail_their_legs_quietly(grid, tmp_path,
     light, behind a turning car) inside simulationStep and lists it as arrived."""
     args = ["--time-to-teleport", "2", "--time-to-teleport.remove", "true"]
     scn = _scenario(grid, **{"duration_h": 0.5, "sumo.mode": "micro", "sumo.step_s": 1.0,
-                             "sumo.extra_args": args})
+                             "sumo.extra_args": args,
+                             "sumo.routing": "astar"})  # free-flow routes meet at yields
     result = run_scenario(scn, out=tmp_path / "run")
     k = result.kpis
     legs = pd.read_parquet(result.run_dir / "legs.parquet")

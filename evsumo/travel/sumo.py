@@ -527,11 +527,10 @@ class SumoTravel(TravelModel):
 
     def _refresh_weights(self) -> None:
         """Re-read the edge times from SUMO when ``reroute_interval_s`` has passed."""
-        edge = self._sumo.edge
-        ids = self._router.graph.ids.tolist()
+        edge, ids = self._sumo.edge, self._router.graph.ids
         self._router.refresh(
             self._sumo_t,
-            lambda: np.fromiter((edge.getLastStepMeanSpeed(e) for e in ids), float, len(ids)),
+            lambda: np.fromiter(map(edge.getLastStepMeanSpeed, ids.tolist()), float, len(ids)),
             self.speed_factor.factor_at(self._sumo_t))
 
     def _route(self, o_edge: str, o_pos: float, d_edge: str, d_pos: float) -> tuple[str, ...]:

@@ -31,7 +31,7 @@ MIN_SPEED_MPS = 0.5
 _MIN_WEIGHT_S = 1e-3  # scipy's sparse Dijkstra needs positive arc weights
 #: a bounded search stops at SLACK x (straight-line time at the network's top speed) + MARGIN_S;
 #: a target it did not reach is searched again without bound
-SEARCH_SLACK = 2.5
+SEARCH_SLACK = 1.6
 SEARCH_MARGIN_S = 60.0
 _NO_PRED = -9999  # scipy's predecessor of a source or an unreached node
 

@@ -7,7 +7,8 @@ times, in CPU seconds of this process (libsumo runs inside it): for ``--calls`` 
 pickup points, the teleport estimate from the ``--candidates`` nearest cars (by the estimate),
 then ``eta_to`` from the same cars, each call with the search cache emptied so that every one
 pays a new search (the worst case; in a run a drive reuses the search of the ETA that chose
-it), and ``eta_from`` from one car to ``--candidates`` points; also one weight update (one a
+it), and ``eta_from`` from a car to its ``--candidates`` nearest of ``--stations`` (270) random
+stations; also one weight update (one a
 ``sumo.reroute_interval_s``).
 Prints CPU ms per call of each.
 """
@@ -36,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cars", type=int, default=2101)
     parser.add_argument("--calls", type=int, default=2000)
     parser.add_argument("--candidates", type=int, default=10)
+    parser.add_argument("--stations", type=int, default=270)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     net = Path(args.net) if args.net.endswith((".xml", ".gz")) else resolve_net(args.net)
@@ -64,13 +66,17 @@ def main(argv: list[str] | None = None) -> int:
             pick = nearest[i]
             travel.eta_to(cars[pick], lat[pick], lon[pick], plat[i], plon[i])
         to_ms = (time.process_time() - t0) / args.calls * 1e3
-        targets = rng.integers(0, args.calls, (args.calls, k))
+        slat, slon = _points_on_roads(travel, args.stations, rng)
+        nearest_stations = []
+        for i in range(args.calls):
+            car = i % args.cars
+            miles, _ = travel.estimate(lat[car], lon[car], slat, slon)
+            nearest_stations.append(np.argpartition(miles, k)[:k])
         t0 = time.process_time()
         for i in range(args.calls):
             travel._router._trees.clear()
-            pick = targets[i]
-            travel.eta_from(int(i % args.cars), float(lat[i % args.cars]),
-                            float(lon[i % args.cars]), plat[pick], plon[pick])
+            car, pick = i % args.cars, nearest_stations[i]
+            travel.eta_from(car, float(lat[car]), float(lon[car]), slat[pick], slon[pick])
         from_ms = (time.process_time() - t0) / args.calls * 1e3
         stats = travel.stats()
         weights_ms = _update_ms(travel)
@@ -80,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.calls:,} calls, {k} candidates")
     print(f"estimate (choosing the {k} nearest, then theirs): {estimate_ms:.3f} ms per call")
     print(f"eta_to   ({k} cars to a point, new search): {to_ms:.3f} ms per call")
-    print(f"eta_from (a car to {k} points, new search): {from_ms:.3f} ms per call")
+    print(f"eta_from (a car to its {k} nearest of {args.stations} stations, new search): "
+          f"{from_ms:.3f} ms per call")
     print(f"weight update alone: {weights_ms:.3f} ms; searches {stats['route_searches']:,}, "
           f"updates {stats['weight_updates']:,}; ETA CPU inside the model "
           f"{stats['eta_s_cpu'] / max(stats['eta_calls'], 1) * 1e3:.3f} ms per call")

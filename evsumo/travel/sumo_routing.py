@@ -30,9 +30,10 @@ _SLOWER_MPS = 0.1
 MIN_SPEED_MPS = 0.5
 _MIN_WEIGHT_S = 1e-3  # scipy's sparse Dijkstra needs positive arc weights
 #: a bounded search stops at SLACK x (straight-line time at the network's top speed) + MARGIN_S;
-#: a target it did not reach is searched again without bound
+#: one that misses a target is repeated at RETRY_FACTOR x that bound, then without bound
 SEARCH_SLACK = 1.6
 SEARCH_MARGIN_S = 60.0
+RETRY_FACTOR = 2.0
 _NO_PRED = -9999  # scipy's predecessor of a source or an unreached node
 
 
@@ -154,7 +155,8 @@ class FleetRouter:
     def __init__(self, graph: EdgeGraph, interval_s: float, cache_trees: int = 128,
                  bounded: bool = True):
         """``bounded``: searches stop near their targets (:meth:`EdgeGraph.radius`) and are
-        repeated without bound for a target they miss; False: every search is complete."""
+        repeated farther, then without bound, for a target they miss; False: every search is
+        complete."""
         if not interval_s > 0:
             raise EvsumoError(f"routing: the weight update interval must be > 0 s, got "
                               f"{interval_s!r}")
@@ -208,7 +210,9 @@ class FleetRouter:
         found = self.graph.search(edge, forward, limit)
         if not _reaches(found, targets, every):
             self.counters["route_searches_repeated"] += 1
-            found = self.graph.search(edge, forward)
+            found = self.graph.search(edge, forward, limit * RETRY_FACTOR)
+            if not _reaches(found, targets, every):
+                found = self.graph.search(edge, forward)
         self._trees[key] = found
         return found
 

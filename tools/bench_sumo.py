@@ -115,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip-build", action="store_true")
     parser.add_argument("--net", default="manhattan",
                         help="network region or .net.xml file the fleet runs on")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a scenario override for the fleet run, e.g. sumo.routing=astar")
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for the runs (default: a new temporary folder each time)")
     args = parser.parse_args(argv)
@@ -127,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     out = runs_folder(args.out)
     print(f"runs in {out}")
     for mode in ("meso", "micro") if args.mode == "both" else (args.mode,):
-        demand = demand_overrides(args.demand, args.trips_per_day, args.sample)
+        demand = demand_overrides(args.demand, args.trips_per_day, args.sample) + args.set
         kpis = bench_run(mode, args.hours, args.start, args.fleet, demand, out, args.net)
         report(mode, kpis, args.hours)
     return 0

@@ -533,11 +533,12 @@ class SumoTravel(TravelModel):
 
     def _refresh_weights(self) -> None:
         """Re-read the edge times from SUMO when ``reroute_interval_s`` has passed."""
-        edge = self._sumo.edge
-        ids = self._router.graph.ids.tolist()
+        if not self._router.due(self._sumo_t):
+            return
+        edge, ids = self._sumo.edge, self._router.graph.ids
         self._router.refresh(
             self._sumo_t,
-            lambda: np.fromiter((edge.getLastStepMeanSpeed(e) for e in ids), float, len(ids)),
+            lambda: np.fromiter(map(edge.getLastStepMeanSpeed, ids.tolist()), float, len(ids)),
             self.speed_factor.edge_factors(ids, self._sumo_t))  # per edge with a spatial profile
 
     def _route(self, o_edge: str, o_pos: float, d_edge: str, d_pos: float) -> tuple[str, ...]:

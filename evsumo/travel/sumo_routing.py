@@ -30,9 +30,10 @@ _SLOWER_MPS = 0.1
 MIN_SPEED_MPS = 0.5
 _MIN_WEIGHT_S = 1e-3  # scipy's sparse Dijkstra needs positive arc weights
 #: a bounded search stops at SLACK x (straight-line time at the network's top speed) + MARGIN_S;
-#: a target it did not reach is searched again without bound
-SEARCH_SLACK = 2.5
+#: one that misses a target is repeated at RETRY_FACTOR x that bound, then without bound
+SEARCH_SLACK = 1.6
 SEARCH_MARGIN_S = 60.0
+RETRY_FACTOR = 2.0
 _NO_PRED = -9999  # scipy's predecessor of a source or an unreached node
 
 
@@ -154,7 +155,8 @@ class FleetRouter:
     def __init__(self, graph: EdgeGraph, interval_s: float, cache_trees: int = 128,
                  bounded: bool = True):
         """``bounded``: searches stop near their targets (:meth:`EdgeGraph.radius`) and are
-        repeated without bound for a target they miss; False: every search is complete."""
+        repeated farther, then without bound, for a target they miss; False: every search is
+        complete."""
         if not interval_s > 0:
             raise EvsumoError(f"routing: the weight update interval must be > 0 s, got "
                               f"{interval_s!r}")
@@ -169,13 +171,17 @@ class FleetRouter:
 
     # ------------------------------------------------------------------ weights
 
+    def due(self, now_s: float) -> bool:
+        """Whether the edge times are to be re-read at ``now_s``."""
+        return now_s >= self._updated_s + self.interval_s
+
     def refresh(self, now_s: float, mean_speed: Callable[[], np.ndarray],
                 speed_factor: float | np.ndarray) -> bool:
         """Re-read the edge times if ``interval_s`` has passed since the last read (or there
         was none): ``mean_speed()`` gives SUMO's last-step mean speed per edge (m/s; free
         flow on an empty edge); ``speed_factor``: one for all edges or one per edge (a spatial
         profile). Returns whether the weights changed; the cache is then emptied."""
-        if now_s < self._updated_s + self.interval_s:
+        if not self.due(now_s):
             return False
         g = self.graph
         free = g.speed * speed_factor
@@ -208,7 +214,9 @@ class FleetRouter:
         found = self.graph.search(edge, forward, limit)
         if not _reaches(found, targets, every):
             self.counters["route_searches_repeated"] += 1
-            found = self.graph.search(edge, forward)
+            found = self.graph.search(edge, forward, limit * RETRY_FACTOR)
+            if not _reaches(found, targets, every):
+                found = self.graph.search(edge, forward)
         self._trees[key] = found
         return found
 

@@ -37,13 +37,19 @@ def _categories(names) -> pd.Index:
 
 def _typed_table(rows: list[tuple], dtypes: dict[str, str]) -> pd.DataFrame:
     """``rows`` as a table whose columns have ``dtypes``, also when there are no rows."""
-    df = pd.DataFrame.from_records(rows, columns=list(dtypes))
-    for col, dtype in dtypes.items():
+    # Column by column from the transposed rows, categories through a dict of codes: building
+    # a frame of object columns from the row tuples first took three times as long.
+    columns = list(zip(*rows, strict=True)) if rows else [()] * len(dtypes)
+    data = {}
+    for values, (col, dtype) in zip(columns, dtypes.items(), strict=True):
         if dtype == "category":
-            df[col] = pd.Categorical(df[col], categories=_categories(df[col]))
+            names = _categories(set(values))
+            code = {name: i for i, name in enumerate(names)}
+            codes = np.fromiter(map(code.__getitem__, values), np.int32, len(values))
+            data[col] = pd.Categorical.from_codes(codes, names)
         else:
-            df[col] = df[col].astype(dtype)
-    return df
+            data[col] = np.array(values, dtype)
+    return pd.DataFrame(data, columns=list(dtypes))
 
 
 class Recorder:

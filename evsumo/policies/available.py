@@ -22,7 +22,10 @@ class _StateFilter(AvailableSet):
     """A filter on the car state alone."""
 
     def __init__(self, cfg: MatchingConfig, rng: np.random.Generator):
-        pass
+        # the states as 0-d arrays of the state array's type: a Python int operand costs numpy
+        # a conversion on every request
+        self.idle, self.to_charger, self.waiting = (np.array(s, np.int8) for s in (
+            IDLE, TO_CHARGER, WAITING))
 
 
 @AVAILABLE_SETS.register("idle")
@@ -30,7 +33,7 @@ class OnlyIdle(_StateFilter):
     """Only idle cars."""
 
     def mask(self, fleet: Fleet, now_s: float) -> np.ndarray:
-        return fleet.state == IDLE
+        return fleet.state == self.idle
 
 
 @AVAILABLE_SETS.register("idle_charging_waiting")
@@ -38,7 +41,7 @@ class IdleChargingWaiting(_StateFilter):
     """Idle, charging and waiting-at-the-charger cars."""
 
     def mask(self, fleet: Fleet, now_s: float) -> np.ndarray:
-        return (fleet.state == IDLE) | (fleet.state >= WAITING)
+        return (fleet.state == self.idle) | (fleet.state >= self.waiting)
 
 
 @AVAILABLE_SETS.register("idle_charging_waiting_driving")
@@ -46,7 +49,7 @@ class IdleChargingWaitingDriving(_StateFilter):
     """Idle cars and every car in a charging activity, driving to a charger included."""
 
     def mask(self, fleet: Fleet, now_s: float) -> np.ndarray:
-        return (fleet.state == IDLE) | (fleet.state >= TO_CHARGER)
+        return (fleet.state == self.idle) | (fleet.state >= self.to_charger)
 
 
 @AVAILABLE_SETS.register("charging_min_time")

@@ -29,8 +29,9 @@ class Candidates(NamedTuple):
 
     def nearest(self, k: int) -> np.ndarray:
         """Indices of the ``k`` cars with the shortest pickup estimate, closest first."""
-        n = len(self.car)
-        part = np.arange(n) if k >= n else self.pickup_s.argpartition(k - 1)[:k]
+        if k >= len(self.car):
+            return np.lexsort((self.car, self.pickup_s))
+        part = self.pickup_s.argpartition(k - 1)[:k]
         return part[np.lexsort((self.car[part], self.pickup_s[part]))]
 
 

@@ -36,6 +36,10 @@ class TeleportTravel(TravelModel):
         self.correction_factor = float(correction_factor)
         self.speed_mph = float(speed_mph)
         self._seconds_per_mi = 3600.0 / self.speed_mph
+        # the same two factors as 0-d arrays for estimate(): a Python float operand costs
+        # numpy a conversion per call, more than multiplying a request's few cars
+        self._factor = np.array(self.correction_factor)
+        self._seconds_per_mi_0d = np.array(self._seconds_per_mi)
         self.env: simpy.Environment | None = None
         self._latest = np.zeros((_ROWS, 0))    # per car (column): its latest leg, for where_many
 
@@ -48,8 +52,8 @@ class TeleportTravel(TravelModel):
         self.env = env
 
     def estimate(self, lat0, lon0, lat1, lon1) -> tuple[np.ndarray, np.ndarray]:
-        miles = self._distance(lat0, lon0, lat1, lon1) * self.correction_factor
-        return miles, miles * self._seconds_per_mi
+        miles = self._distance(lat0, lon0, lat1, lon1) * self._factor
+        return miles, miles * self._seconds_per_mi_0d
 
     def drive(self, car: int, kind: str, origin: tuple[float, float],
               dest: tuple[float, float]) -> Leg:

@@ -34,7 +34,7 @@ class Fleet:
         self.initial_kwh = self.soc * self.battery_kwh
         self.charged_kwh = np.zeros(n)
         self.consumed_kwh = np.zeros(n)
-        self.process: list = [None] * n               # SimPy process of a charging activity
+        self.process: list = [None] * n               # the charge's SimPy timeout, if any
         self.leg: list = [None] * n                   # the drive in progress, if any
 
 

@@ -89,8 +89,16 @@ class Simulation:
         self._last_c_t = float("nan")
         self._to_place: set[int] = set()
         self._min_kwh = scenario.matching.min_soc * fleet.battery_kwh
+        # The fleet's constants as 0-d arrays for the per-request arithmetic on a few cars: a
+        # Python float operand costs numpy a conversion per call, more than the arithmetic.
+        self._battery_kwh = np.array(fleet.battery_kwh)
+        self._kwh_per_mi = np.array(fleet.kwh_per_mi)
+        self._charge_kw = np.array(fleet.charge_kw)
+        self._target_soc = np.array(scenario.charging.target_soc)
+        self._s_per_h, self._zero = np.array(3600.0), np.array(0.0)
+        self._states = [np.array(s, fleet.state.dtype) for s in range(len(CarState))]
         cap = scenario.matching.max_pickup_min
-        self._max_pickup_s = cap * 60.0 if cap > 0 else None
+        self._max_pickup_s = np.array(cap * 60.0) if cap > 0 else None
         # charging.snapshot: cars this arrival's charging decision sent (matching sees them idle)
         self._sent_now: list[int] | None = [] if scenario.charging.snapshot else None
 
@@ -175,7 +183,7 @@ class Simulation:
             pickup_mi, pickup_s = self.travel.estimate(lat, lon, d.pickup_lat[trip],
                                                        d.pickup_lon[trip])
             # enough energy for pickup + trip + reserve, keeping min_soc
-            spare_kwh = soc * f.battery_kwh - pickup_mi * f.kwh_per_mi
+            spare_kwh = soc * self._battery_kwh - pickup_mi * self._kwh_per_mi
             need_kwh = (d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi + self._min_kwh
             feasible = spare_kwh >= need_kwh
             if self._max_pickup_s is not None:
@@ -202,21 +210,21 @@ class Simulation:
         f = self.fleet
         lat, lon, soc = f.lat[cars], f.lon[cars], f.soc[cars]
         state = f.state[cars]
-        plugged = (state == CHARGING).nonzero()[0]
+        plugged = (state == self._states[CHARGING]).nonzero()[0]
         if plugged.size:
-            soc[plugged] += self._charged_kwh(cars[plugged]) / f.battery_kwh
-        moving = (state == TO_CHARGER).nonzero()[0]
+            soc[plugged] += self._charged_kwh(cars[plugged]) / self._battery_kwh
+        moving = (state == self._states[TO_CHARGER]).nonzero()[0]
         if moving.size:
             lat[moving], lon[moving], miles = self.travel.where_many(cars[moving], f.leg)
-            soc[moving] -= miles * f.kwh_per_mi / f.battery_kwh
+            soc[moving] -= miles * self._kwh_per_mi / self._battery_kwh
         return lat, lon, soc
 
     def _charged_kwh(self, cars):
         """Energy plugged-in cars have taken so far: rate × time plugged, up to the target."""
         f = self.fleet
-        kwh = np.minimum(f.charge_kw * (self.env.now - f.charge_start_s[cars]) / 3600.0,
-                         (self.charge_cfg.target_soc - f.soc[cars]) * f.battery_kwh)
-        return np.maximum(kwh, 0.0)
+        kwh = np.minimum(self._charge_kw * (self.env.now - f.charge_start_s[cars]) / self._s_per_h,
+                         (self._target_soc - f.soc[cars]) * self._battery_kwh)
+        return np.maximum(kwh, self._zero)
 
     # -- Algorithm 1: run trip ------------------------------------------------------------
     def start_trip(self, car: int, trip: int) -> None:
@@ -288,7 +296,7 @@ class Simulation:
             cars = np.flatnonzero(f.state == IDLE)
         self._charging_stale, self._last_c_t = False, c_t
         soc = f.soc[cars]
-        keep = (soc <= c_t) & (soc < cfg.target_soc) & ~self._stranded[cars]
+        keep = (soc <= c_t) & (soc < self._target_soc) & ~self._stranded[cars]
         cars = cars[keep]
         self._to_place = set(cars.tolist())   # cars leave it as they are sent
         if cars.size == 0:
@@ -309,7 +317,7 @@ class Simulation:
             batch, choice = batch[sent], choice[sent]
             miles, _ = self.travel.estimate(f.lat[batch], f.lon[batch], ch.lat[choice],
                                             ch.lon[choice])
-            forced = miles * f.kwh_per_mi > f.soc[batch] * f.battery_kwh
+            forced = miles * self._kwh_per_mi > f.soc[batch] * self._battery_kwh
             if np.count_nonzero(forced):
                 choice[forced] = self._nearest_reachable(batch[forced])
                 keep = choice >= 0
@@ -381,13 +389,17 @@ class Simulation:
                 self._charger_event(charger)
             kwh = (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh
             hours = max(kwh, 0.0) / f.charge_kw
-            f.process[car] = self.env.process(self._charge(car, charger, hours * 3600))
+            # A callback on the charge's timeout, not a SimPy process (a start-up event, the
+            # timeout, the process's own end event and generator switches, for one wait).
+            full = self.env.timeout(hours * 3600)
+            f.process[car] = full
+            full.callbacks.append(lambda event, car=car, charger=charger:
+                                  self._charged_full(car, charger, event))
 
     # -- Algorithm 3: car charging --------------------------------------------------------
-    def _charge(self, car: int, charger: int, seconds: float):
-        yield self.env.timeout(seconds)
+    def _charged_full(self, car: int, charger: int, full) -> None:
         f = self.fleet
-        if f.process[car] is not self.env.active_process:
+        if f.process[car] is not full:
             return        # interrupted: Algorithm 4 closed this session at the time
         kwh = (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh
         self._end_charge(car, charger, max(kwh, 0.0), "full")
@@ -431,7 +443,7 @@ class Simulation:
             f.charger[car] = -1
         elif state == CHARGING:
             # No simpy Interrupt (an extra event and a thrown exception, ~10 us): the charge's
-            # process sees at its wake-up that it is no longer the car's, and ends.
+            # callback sees at its timeout that the timeout is no longer the car's, and ends.
             kwh = min(f.charge_kw * (self.env.now - f.charge_start_s[car]) / 3600.0,
                       (self.charge_cfg.target_soc - f.soc[car]) * f.battery_kwh)
             self._end_charge(car, charger, max(float(kwh), 0.0), "interrupted")

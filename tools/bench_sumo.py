@@ -8,8 +8,10 @@ Needs EVSUMO_DATA (osm/manhattan-drive.osm.gz; with --demand tlc_synth also the 
 the demand is calibrated on). The fleet run is the engine's ``run_scenario``: 2101 EVs, 270
 chargers of 4 posts, the paper's day/night charging threshold, demand at ``--trips-per-day``
 (default 75,000): synthetic Poisson in Manhattan below 59th St., or ``--demand tlc_synth``
-(TLC-calibrated, both ends in Manhattan). Prints simulated seconds per wall second, peak
-memory and where the wall time goes (SUMO stepping, routing, the rest).
+(TLC-calibrated, both ends in Manhattan). Prints simulated seconds per wall second and per
+CPU second of the process (libsumo runs SUMO inside it, so CPU seconds count SUMO too and are
+what to compare on a shared machine), peak memory, and where the wall and CPU time go (SUMO
+stepping, routing, the rest: controller and set-up).
 """
 
 from __future__ import annotations
@@ -61,24 +63,25 @@ def runs_folder(out: Path | None) -> Path:
 
 
 def bench_run(mode: str, hours: float, start: str, fleet: int, demand: list[str],
-              out: Path, net: str = "manhattan") -> dict:
-    """One engine run in SUMO ``mode``; returns its KPIs with timing figures added."""
+              out: Path, net: str = "manhattan", step_s: float | None = None) -> dict:
+    """One engine run in SUMO ``mode`` (``step_s``: SUMO's step, default 5 s in meso and 1 s
+    in micro); returns its KPIs with timing figures added."""
     from evsumo.engine.run import run_scenario
     from evsumo.scenario.load import load_scenario
 
     overrides = [
         f"start={start}", f"duration_h={hours}", "travel.model=sumo", f"sumo.net={net}",
-        f"sumo.mode={mode}", f"sumo.step_s={5.0 if mode == 'meso' else 1.0}",
+        f"sumo.mode={mode}", f"sumo.step_s={step_s or (5.0 if mode == 'meso' else 1.0)}",
         f"fleet.size={fleet}", "chargers.count=270", "chargers.posts=4",
         "charging.threshold=night",  # the paper's C(t): 0.4 by day, 0.95 at night
         *demand, "output.plots=false", "output.progress=false",
     ]
     scenario = load_scenario(None, overrides)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = run_scenario(scenario, out=out / mode, progress=False)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     k = dict(result.kpis)
-    k["bench_wall_s"] = wall
+    k["bench_wall_s"], k["bench_cpu_s"] = wall, cpu
     k["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
     return k
 
@@ -86,12 +89,16 @@ def bench_run(mode: str, hours: float, start: str, fleet: int, demand: list[str]
 def report(mode: str, k: dict, hours: float) -> None:
     """Print the figures of one run."""
     sim_s = hours * 3600.0
-    step, route = k.get("sumo_step_s_wall", 0.0), k.get("routing_s_wall", 0.0)
-    wall = k["bench_wall_s"]
-    print(f"[{mode}] {sim_s / wall:.0f} simulated s per wall s ({wall:.0f} s wall for {hours:g} h;"
-          f" engine loop {k.get('wall_s', wall):.0f} s); peak RSS {k['peak_rss_gb']:.2f} GB")
-    print(f"[{mode}] time: SUMO stepping {step:.0f} s ({step / wall:.0%}), routing {route:.0f} s "
-          f"({route / wall:.0%}), controller + setup {wall - step - route:.0f} s")
+    wall, cpu = k["bench_wall_s"], k["bench_cpu_s"]
+    print(f"[{mode}] {sim_s / wall:.0f} simulated s per wall s ({wall:.1f} s wall for {hours:g} h;"
+          f" engine loop {k.get('wall_s', wall):.0f} s), {sim_s / cpu:.0f} per CPU s "
+          f"({cpu:.1f} CPU s; load average {os.getloadavg()[0]:.1f}); "
+          f"peak RSS {k['peak_rss_gb']:.2f} GB")
+    for clock, total in (("wall", wall), ("cpu", cpu)):
+        step, route = k.get(f"sumo_step_s_{clock}", 0.0), k.get(f"routing_s_{clock}", 0.0)
+        rest = total - step - route
+        print(f"[{mode}] {clock}: SUMO stepping {step:.1f} s ({step / total:.0%}), routing "
+              f"{route:.1f} s ({route / total:.0%}), controller + setup {rest:.1f} s")
     per_day = k.get("requests", 0) / hours * 24
     print(f"[{mode}] demand {per_day:,.0f} trips/day after snapping "
           f"({k.get('trips_dropped_off_network')} dropped off the network)")
@@ -112,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--demand", choices=("synthetic", "tlc_synth"), default="synthetic")
     parser.add_argument("--sample", default="tlc/samples/yellow_tripdata_2022_sample10k.csv",
                         help="TLC sample (under EVSUMO_DATA) the demand is calibrated on")
+    parser.add_argument("--step", type=float, default=None,
+                        help="SUMO step length in s (default 5 in meso, 1 in micro)")
     parser.add_argument("--skip-build", action="store_true")
     parser.add_argument("--net", default="manhattan",
                         help="network region or .net.xml file the fleet runs on")
@@ -128,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"runs in {out}")
     for mode in ("meso", "micro") if args.mode == "both" else (args.mode,):
         demand = demand_overrides(args.demand, args.trips_per_day, args.sample)
-        kpis = bench_run(mode, args.hours, args.start, args.fleet, demand, out, args.net)
+        kpis = bench_run(mode, args.hours, args.start, args.fleet, demand, out, args.net,
+                         args.step)
         report(mode, kpis, args.hours)
     return 0
 

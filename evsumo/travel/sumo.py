@@ -36,13 +36,13 @@ import simpy
 
 from evsumo.errors import EvsumoError
 from evsumo.network.build import resolve_net, sumo_binary
-from evsumo.network.load import net_region, read_net
 from evsumo.network.traffic import load_profile
 from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_arrivals import ArrivalCheck, Seen
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
+from evsumo.travel.sumo_netdata import load_net_data
 from evsumo.travel.sumo_options import check_extra_args, in_run_folder, option_names, option_value
-from evsumo.travel.sumo_snap import RoadIndex, SnapReport
+from evsumo.travel.sumo_snap import SnapReport
 from evsumo.travel.sumo_speed import HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
 
@@ -132,15 +132,12 @@ class SumoTravel(TravelModel):
         self.start_hour, self.traffic_profile = float(start_hour), traffic_profile
         self.target_mph = tuple(target_mph)
         self.extra_args, self.seed = tuple(extra_args), int(seed)
-        net = read_net(self.net_file, "sumo.net")
-        try:
-            self.roads = RoadIndex(net)
-        except EvsumoError as exc:
-            raise EvsumoError(f"sumo.net {self.net_file}: {exc}") from None
-        self.region = net_region(net, self.net_file)
-        self._successors = {e.getID(): tuple(t.getID() for t in e.getOutgoing())
-                            for e in net.getEdges() if e.getFunction() == ""}
-        self._speed = {e.getID(): e.getSpeed() for e in net.getEdges() if e.getFunction() == ""}
+        net = load_net_data(self.net_file, "sumo.net")
+        self.roads, self.region = net.roads, net.region
+        #: drivable edge -> its lane's length (m), as plain floats: looked up per route edge
+        self._edge_m = dict(zip(self.roads.edge_ids.tolist(), self.roads.edge_length.tolist(),
+                                strict=True))
+        self._successors, self._speed = net.successors, net.speed
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
         self._driving: dict[str, SumoLeg] = {}  # SUMO vehicle id -> leg
@@ -151,7 +148,9 @@ class SumoTravel(TravelModel):
                           "sumo_fleet_teleports": 0, "sumo_fleet_collisions": 0,
                           "removed_vehicles": 0, "unroutable_legs": 0,
                           "vanished_vehicles": 0, "sumo_errors": 0, "far_points": 0}
-        self._wall = {"sumo_step_s_wall": 0.0, "routing_s_wall": 0.0}
+        # wall and CPU (process) seconds in SUMO's steps and in routing
+        self._timing = {"sumo_step_s_wall": 0.0, "routing_s_wall": 0.0,
+                        "sumo_step_s_cpu": 0.0, "routing_s_cpu": 0.0}
         self._legs = 0
         self._sumo = None
         self._errors: tuple = ()
@@ -265,7 +264,7 @@ class SumoTravel(TravelModel):
         self._sumo = sumo
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", FLEET_TYPE)
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", BACKGROUND_TYPE)
-        self._check = ArrivalCheck(self.mode == "micro", self.step_s, self._length,
+        self._check = ArrivalCheck(self.mode == "micro", self.step_s, self._edge_m.__getitem__,
                                    self._speed.__getitem__, sumo.vehicletype.getAccel(FLEET_TYPE))
         self.speed_factor.apply(sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
         self.background.bind(self.roads.edge_ids, self.roads.edge_length)
@@ -346,12 +345,13 @@ class SumoTravel(TravelModel):
             self._pos[car] = (d_edge, d_pos)
             self._finish(leg, LegResult((d_pos - o_pos) / METERS_PER_MILE, 0.0, *dest))
             return leg
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             edges = self._route(o_edge, o_pos, d_edge, d_pos)
         except self._errors:
             edges = ()
-        self._wall["routing_s_wall"] += time.perf_counter() - t0
+        self._timing["routing_s_wall"] += time.perf_counter() - t0
+        self._timing["routing_s_cpu"] += time.process_time() - c0
         if not edges:
             self._counters["unroutable_legs"] += 1
             return self._fail_now(leg, "unroutable")
@@ -435,7 +435,7 @@ class SumoTravel(TravelModel):
         warned = self._warnings if self._warnings is not None else self._count_warnings()
         return {**self._counters,
                 "sumo_warnings": warned,
-                **{k: round(v, 3) for k, v in self._wall.items()},
+                **{k: round(v, 3) for k, v in self._timing.items()},
                 "snap_points": sum(r.points for r in self._snap_reports),
                 "snap_dropped": dropped,
                 "background_inserted": self.background.inserted,
@@ -502,12 +502,9 @@ class SumoTravel(TravelModel):
         if micro_m is not None:
             metres = micro_m
         else:
-            metres = sum(self._length(e) for e in edges[:index]) + pos - o_pos
-        length = self._length(edge)
+            metres = sum(map(self._edge_m.__getitem__, edges[:index])) + pos - o_pos
+        length = self._edge_m[edge]
         return edge, float(min(max(pos, 0.1), max(length - 0.1, 0.1))), float(metres)
-
-    def _length(self, edge: str) -> float:
-        return float(self.roads.edge_length[self.roads.edge_index(edge)])
 
     def _stepper(self):
         """SimPy process: step SUMO while vehicles drive, pause when none do."""
@@ -539,11 +536,12 @@ class SumoTravel(TravelModel):
             self._die(f"SUMO failed at t={self._sumo_t:g} s: {exc}")
 
     def _step(self, target: float) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             self._sumo.simulationStep(target)
         finally:
-            self._wall["sumo_step_s_wall"] += time.perf_counter() - t0
+            self._timing["sumo_step_s_wall"] += time.perf_counter() - t0
+            self._timing["sumo_step_s_cpu"] += time.process_time() - c0
         self._sumo_t = self._sumo.simulation.getTime()
         self._counters["sumo_steps"] += 1
         self.speed_factor.apply(self._sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
@@ -595,7 +593,8 @@ class SumoTravel(TravelModel):
         edges = leg.edges
         o_pos = leg.origin_road[1]
         d_edge, d_pos = leg.dest_road
-        metres = sum(self._length(e) for e in edges) - o_pos - self._length(edges[-1]) + d_pos
+        length = self._edge_m
+        metres = sum(map(length.__getitem__, edges)) - o_pos - length[edges[-1]] + d_pos
         duration = self.env.now - leg.start_s
         self._pos[leg.car] = (d_edge, d_pos)
         started = int(leg.start_s // 3600)

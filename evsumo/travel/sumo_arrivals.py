@@ -43,6 +43,7 @@ class _Watched:
     after: tuple[float, ...]  # after[i]: length of edges[i:-1], the middle of the route
     d_pos: float
     top_mps: float  # fastest any vehicle can drive on the route
+    step_m: float  # how far that is in one step
     seen: Seen
     seen_t: float
     look_t: float
@@ -58,16 +59,17 @@ class ArrivalCheck:
         the fleet vehicle type's maximum acceleration."""
         self.micro, self.step_s = micro, float(step_s)
         self._length, self._speed, self._accel = length, speed, float(accel_mps2)
+        self._max_steps = LOOK_EVERY_S / self.step_s
         self._watched: dict[str, _Watched] = {}
 
     def watch(self, vid: str, edges: Sequence[str], o_pos: float, d_pos: float,
               now: float) -> None:
         """Start watching a vehicle added to SUMO at ``o_pos`` on ``edges[0]`` at ``now``."""
         edges = tuple(edges)
-        middle = [self._length(e) for e in edges[:-1]] + [0.0]
+        middle = [*map(self._length, edges[:-1]), 0.0]
         after = tuple(accumulate(reversed(middle)))[::-1]
-        top = _SPEED_FACTOR_MAX * max(self._speed(e) for e in edges)
-        self._watched[vid] = _Watched(edges, after, float(d_pos), top,
+        top = _SPEED_FACTOR_MAX * max(map(self._speed, edges))
+        self._watched[vid] = _Watched(edges, after, float(d_pos), top, top * self.step_s,
                                       Seen(edges[0], o_pos, 0, 0.0), now, now)
 
     def forget(self, vid: str) -> Seen | None:
@@ -83,10 +85,13 @@ class ArrivalCheck:
     def observe(self, sumo, now: float) -> None:
         """After a step: look at the watched vehicles (all in SUMO) that are due."""
         v = sumo.vehicle
+        road_of, pos_of = v.getRoadID, v.getLanePosition
+        micro, step_s, max_steps = self.micro, self.step_s, self._max_steps
+        remaining = self._remaining_m
         for vid, w in self._watched.items():
             if now < w.look_t:
                 continue
-            road = v.getRoadID(vid)
+            road = road_of(vid)
             if not road:  # not inserted yet, or teleporting
                 w.look_t = now
                 continue
@@ -94,10 +99,10 @@ class ArrivalCheck:
                 index = w.edges.index(road, w.seen.index)
             except ValueError:
                 index = v.getRouteIndex(vid)
-            speed = v.getSpeed(vid) if self.micro else 0.0
-            w.seen, w.seen_t = Seen(road, v.getLanePosition(vid), index, speed), now
-            steps = math.floor((self._remaining_m(w) - _MARGIN_M) / (w.top_mps * self.step_s))
-            w.look_t = now + self.step_s * min(max(steps, 1), LOOK_EVERY_S / self.step_s)
+            w.seen = Seen(road, pos_of(vid), index, v.getSpeed(vid) if micro else 0.0)
+            w.seen_t = now
+            steps = math.floor((remaining(w) - _MARGIN_M) / w.step_m)
+            w.look_t = now + step_s * min(max(steps, 1), max_steps)
 
     def seen(self, vid: str) -> Seen:
         """Where a watched vehicle was when last looked at."""

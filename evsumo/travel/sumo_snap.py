@@ -45,7 +45,14 @@ class Snapped:
 
 
 class RoadIndex:
-    """Spatial index of the lanes a ``vclass`` vehicle may drive on, in network coordinates."""
+    """Spatial index of the lanes a ``vclass`` vehicle may drive on, in network coordinates.
+
+    :meth:`arrays` and :meth:`from_arrays` save and restore it without the network file.
+    """
+
+    #: the arrays that make an index (with the network's projection: :meth:`from_arrays`)
+    SAVED = ("edge_ids", "edge_length", "offset", "shape_xy", "shape_start", "seg_edge",
+             "seg_start", "seg_a", "seg_b", "scale", "sample_seg", "samples", "spacing_m")
 
     def __init__(self, net, vclass: str = "passenger", spacing_m: float = 5.0):
         """``net`` is a ``sumolib.net.Net`` read with geo-reference (a ``projParameter``)."""
@@ -92,10 +99,40 @@ class RoadIndex:
         self._seg_a, self._seg_b = np.concatenate(seg_a), np.concatenate(seg_b)
         self._scale = np.asarray(scale)
         self._sample_seg = np.concatenate(seg_of_sample)
-        from scipy.spatial import cKDTree  # here: importing the module stays light (CLI help)
-
-        self._tree = cKDTree(np.concatenate(samples))
+        self._samples = np.concatenate(samples)
         self._spacing = float(spacing_m)
+        self._tree = _kdtree(self._samples)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The index as named arrays (:attr:`SAVED`)."""
+        shape_start = np.cumsum([0] + [len(s) for s in self._shapes])
+        return {"edge_ids": self.edge_ids, "edge_length": self.edge_length,
+                "offset": self._offset, "shape_xy": np.concatenate(self._shapes),
+                "shape_start": shape_start, "seg_edge": self._seg_edge,
+                "seg_start": self._seg_start, "seg_a": self._seg_a, "seg_b": self._seg_b,
+                "scale": self._scale, "sample_seg": self._sample_seg,
+                "samples": self._samples, "spacing_m": np.array(self._spacing)}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], proj_params: str) -> RoadIndex:
+        """The index :meth:`arrays` described, on the network projection ``proj_params``
+        (its ``projParameter``); a KeyError if an array is missing."""
+        import pyproj
+
+        index = cls.__new__(cls)
+        index._proj = pyproj.Proj(projparams=proj_params)
+        index._offset = np.asarray(arrays["offset"], float)
+        index.edge_ids = np.asarray(arrays["edge_ids"])
+        index.edge_length = np.asarray(arrays["edge_length"], float)
+        index._index = {e: i for i, e in enumerate(index.edge_ids.tolist())}
+        xy, start = arrays["shape_xy"], arrays["shape_start"].tolist()
+        index._shapes = [xy[a:b] for a, b in zip(start[:-1], start[1:], strict=True)]
+        for name in ("seg_edge", "seg_start", "seg_a", "seg_b", "scale", "sample_seg",
+                     "samples"):
+            setattr(index, f"_{name}", np.asarray(arrays[name]))
+        index._spacing = float(arrays["spacing_m"])
+        index._tree = _kdtree(index._samples)
+        return index
 
     def edge_index(self, edge_id: str) -> int:
         """Index of ``edge_id`` in :attr:`edge_ids` (KeyError if not drivable)."""
@@ -157,3 +194,9 @@ class RoadIndex:
         x, y = np.interp(along, cum, shape[:, 0]), np.interp(along, cum, shape[:, 1])
         lat, lon = self.to_latlon(np.array([x, y]))
         return float(lat[0]), float(lon[0])
+
+
+def _kdtree(points: np.ndarray):
+    from scipy.spatial import cKDTree  # here: importing the module stays light (CLI help)
+
+    return cKDTree(points)

@@ -20,6 +20,7 @@ from evsumo.errors import EvsumoError
 from evsumo.geo import uniform_on_sphere
 from evsumo.network.build import grid_network
 from evsumo.travel.sumo import SumoTravel
+from evsumo.travel.sumo_arrivals import LOOK_EVERY_S
 from evsumo.travel.sumo_background import BackgroundTraffic
 from evsumo.travel.teleport import TeleportTravel
 
@@ -169,8 +170,9 @@ def test_vanished_vehicle_is_detected(grid, harness):
     import libsumo
 
     libsumo.vehicle.remove(leg.vid)  # SUMO drops the car behind our back
-    h.env.run(until=60)
-    assert leg.done.value.failed == "vanished"
+    h.env.run(until=30 + LOOK_EVERY_S + 5)
+    r = leg.done.value
+    assert r.failed == "vanished" and 30 < r.duration_s <= 30 + LOOK_EVERY_S  # at its next look
     assert h.travel.stats()["vanished_vehicles"] == 1
 
 

@@ -547,8 +547,9 @@ class SumoTravel(TravelModel):
         self.speed_factor.apply(self._sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
 
     def _collect(self) -> None:
-        """After one step: fire arrivals; fail the legs of vehicles SUMO removed, collided or
-        lost; count teleports; then note where the fleet vehicles still driving are."""
+        """After one step: fire arrivals; fail the legs of vehicles SUMO removed or collided;
+        count teleports; then note where the fleet vehicles still driving are, failing the
+        legs of those SUMO lost (see :mod:`~evsumo.travel.sumo_arrivals`)."""
         sim = self._sumo.simulation
         for vid in sim.getStartingTeleportIDList():
             self._counters["sumo_teleports"] += 1
@@ -570,12 +571,8 @@ class SumoTravel(TravelModel):
                 self._arrived(leg)
             else:
                 self._gone(vid, leg, "removed", "removed_vehicles")
-        if self._driving:
-            live = set(self._sumo.vehicle.getIDList())
-            live.update(sim.getPendingVehicles())
-            for vid in [v for v in self._driving if v not in live]:
-                self._gone(vid, self._driving.pop(vid), "vanished", "vanished_vehicles")
-        self._check.observe(self._sumo, self._sumo_t)
+        for vid in self._check.observe(self._sumo, self._sumo_t, self._errors):
+            self._gone(vid, self._driving.pop(vid), "vanished", "vanished_vehicles")
 
     def _gone(self, vid: str, leg: SumoLeg, reason: str, counter: str) -> None:
         """Fail a leg whose vehicle left SUMO without arriving; the car stands where it was

@@ -12,7 +12,9 @@ step; meso (whose positions are segment starts and whose speeds can be invalid),
 fastest lane speed of the route, from the end of the edge it was on. A vehicle is looked at
 after every step once it could arrive within the next one, and at most every
 :data:`LOOK_EVERY_S` before that. A removal within one step's reach of the destination counts
-as an arrival (misreporting at most one step's drive).
+as an arrival (misreporting at most one step's drive). A look also finds a vehicle that SUMO no
+longer knows although it never left in a step (removed between steps by someone else): it
+vanished, found at most :data:`LOOK_EVERY_S` late, without listing SUMO's vehicles every step.
 """
 
 from __future__ import annotations
@@ -82,16 +84,22 @@ class ArrivalCheck:
         if vid in self._watched:
             self._watched[vid].teleporting = starting
 
-    def observe(self, sumo, now: float) -> None:
-        """After a step: look at the watched vehicles (all in SUMO) that are due."""
+    def observe(self, sumo, now: float, errors: tuple) -> list[str]:
+        """After a step: look at the watched vehicles that are due; returns those SUMO does
+        not know (``errors``: what the ``sumo`` module raises for an unknown vehicle)."""
         v = sumo.vehicle
         road_of, pos_of = v.getRoadID, v.getLanePosition
         micro, step_s, max_steps = self.micro, self.step_s, self._max_steps
         remaining = self._remaining_m
+        unknown = []
         for vid, w in self._watched.items():
             if now < w.look_t:
                 continue
-            road = road_of(vid)
+            try:
+                road = road_of(vid)
+            except errors:
+                unknown.append(vid)
+                continue
             if not road:  # not inserted yet, or teleporting
                 w.look_t = now
                 continue
@@ -103,6 +111,7 @@ class ArrivalCheck:
             w.seen_t = now
             steps = math.floor((remaining(w) - _MARGIN_M) / w.step_m)
             w.look_t = now + step_s * min(max(steps, 1), max_steps)
+        return unknown
 
     def seen(self, vid: str) -> Seen:
         """Where a watched vehicle was when last looked at."""

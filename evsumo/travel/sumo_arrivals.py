@@ -127,12 +127,16 @@ class ArrivalCheck:
     def _remaining_m(self, w: _Watched) -> float:
         """A lower bound of the route length from where it was seen to its target."""
         s = w.seen
-        last = len(w.edges) - 1
-        index = min(max(s.index, 0), last)
-        on_junction = s.road.startswith(":")
+        last = len(w.after) - 1
+        index = 0 if s.index < 0 else last if s.index > last else s.index
+        on_junction = s.road[:1] == ":"
+        if not self.micro:
+            if index == last:
+                return w.after[last] + w.d_pos if on_junction else 0.0
+            return w.after[index + 1] + w.d_pos
         if index == last and not on_junction:
-            return max(w.d_pos - s.pos, 0.0) if self.micro else 0.0
-        rest = 0.0 if on_junction or not self.micro else self._length(w.edges[index]) - s.pos
+            return max(w.d_pos - s.pos, 0.0)
+        rest = 0.0 if on_junction else self._length(w.edges[index]) - s.pos
         return max(rest, 0.0) + w.after[min(index + 1, last)] + w.d_pos
 
     def _reach_m(self, w: _Watched, elapsed_s: float) -> float:

@@ -11,10 +11,12 @@ goes on from the file).
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import json
 import logging
 import os
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
@@ -70,26 +72,35 @@ def load_net_data(net_file: Path, what: str = "sumo.net") -> NetData:
         pass
     except (OSError, ValueError, KeyError, EOFError) as exc:  # damaged or foreign: rebuild
         logger.info("rebuilding the network cache %s (%s)", cached, exc)
-    data, location = _from_net(net_file, what)
+    data = _from_net(net_file, what)
     try:
-        _write(cached, data, location)
-    except (OSError, EvsumoError) as exc:
+        _write(cached, data, _location(net_file))
+    except (OSError, ValueError, ET.ParseError, EvsumoError) as exc:
         logger.info("network cache not written (%s); the next run reads the network again", exc)
     return data
 
 
-def _from_net(net_file: Path, what: str) -> tuple[NetData, dict[str, str]]:
+def _from_net(net_file: Path, what: str) -> NetData:
     net = read_net(net_file, what)
     try:
         roads = RoadIndex(net)
     except EvsumoError as exc:
         raise EvsumoError(f"{what} {net_file}: {exc}") from None
     normal = [e for e in net.getEdges() if e.getFunction() == ""]
-    data = NetData(roads, net_region(net, net_file),
+    return NetData(roads, net_region(net, net_file),
                    {e.getID(): tuple(t.getID() for t in e.getOutgoing()) for e in normal},
                    {e.getID(): e.getSpeed() for e in normal})
-    location = {key: str(net._location[key]) for key in _LOCATION}  # sumolib has no getter
-    return data, location
+
+
+def _location(net_file: Path) -> dict[str, str]:
+    """The attributes of the network's ``<location>`` element as written (sumolib has no
+    getter for them); the element comes first, so the file is not read further."""
+    opener = gzip.open if net_file.suffix == ".gz" else open
+    with opener(net_file, "rb") as fh:
+        for _, element in ET.iterparse(fh, events=("start",)):
+            if element.tag == "location":
+                return {key: element.get(key, "") for key in _LOCATION}
+    raise ValueError(f"{net_file} has no <location> element")
 
 
 def _write(path: Path, data: NetData, location: dict[str, str]) -> None:

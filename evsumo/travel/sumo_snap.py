@@ -59,8 +59,6 @@ class RoadIndex:
         if not net.hasGeoProj():
             raise EvsumoError("the SUMO network has no geo-reference (projParameter): "
                               "cannot place latitude/longitude points on it")
-        self._proj = net.getGeoProj()
-        self._offset = np.asarray(net.getLocationOffset(), float)
         ids, lengths, shapes = [], [], []
         for edge in net.getEdges():
             if edge.getFunction() != "" or not edge.allows(vclass):
@@ -71,10 +69,6 @@ class RoadIndex:
             shapes.append(np.asarray(lane.getShape(), float)[:, :2])
         if not ids:
             raise EvsumoError(f"the SUMO network has no edge a {vclass} vehicle may use")
-        self.edge_ids = np.array(ids)
-        self.edge_length = np.array(lengths)
-        self._index = {e: i for i, e in enumerate(ids)}
-        self._shapes = shapes
         seg_edge: list[int]
         samples, seg_edge, seg_start, seg_a, seg_b, scale = [], [], [], [], [], []
         seg_of_sample = []
@@ -94,24 +88,35 @@ class RoadIndex:
             seg_a.append(a)
             seg_b.append(b)
             scale.append(lengths[i] / total)
-        self._seg_edge = np.asarray(seg_edge)
-        self._seg_start = np.concatenate(seg_start)
-        self._seg_a, self._seg_b = np.concatenate(seg_a), np.concatenate(seg_b)
-        self._scale = np.asarray(scale)
-        self._sample_seg = np.concatenate(seg_of_sample)
-        self._samples = np.concatenate(samples)
-        self._spacing = float(spacing_m)
-        self._tree = _kdtree(self._samples)
+        arrays = {"edge_ids": np.array(ids), "edge_length": np.array(lengths),
+                  "offset": np.asarray(net.getLocationOffset(), float),
+                  "shape_xy": np.concatenate(shapes),
+                  "shape_start": np.cumsum([0] + [len(s) for s in shapes]),
+                  "seg_edge": np.asarray(seg_edge), "seg_start": np.concatenate(seg_start),
+                  "seg_a": np.concatenate(seg_a), "seg_b": np.concatenate(seg_b),
+                  "scale": np.asarray(scale), "sample_seg": np.concatenate(seg_of_sample),
+                  "samples": np.concatenate(samples), "spacing_m": np.array(float(spacing_m))}
+        self._restore(arrays, net.getGeoProj())
+
+    def _restore(self, arrays: dict[str, np.ndarray], proj) -> None:
+        """Take the index's arrays (:attr:`SAVED`) and build what is derived from them."""
+        self._arrays = {name: arrays[name] for name in self.SAVED}
+        self._proj = proj
+        self.edge_ids = np.asarray(arrays["edge_ids"])
+        self.edge_length = np.asarray(arrays["edge_length"], float)
+        self._offset = np.asarray(arrays["offset"], float)
+        self._index = {e: i for i, e in enumerate(self.edge_ids.tolist())}
+        xy, start = arrays["shape_xy"], arrays["shape_start"].tolist()
+        self._shapes = [xy[a:b] for a, b in zip(start[:-1], start[1:], strict=True)]
+        self._seg_edge, self._seg_start = arrays["seg_edge"], arrays["seg_start"]
+        self._seg_a, self._seg_b = arrays["seg_a"], arrays["seg_b"]
+        self._scale, self._sample_seg = arrays["scale"], arrays["sample_seg"]
+        self._spacing = float(arrays["spacing_m"])
+        self._tree = _kdtree(arrays["samples"])
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The index as named arrays (:attr:`SAVED`)."""
-        shape_start = np.cumsum([0] + [len(s) for s in self._shapes])
-        return {"edge_ids": self.edge_ids, "edge_length": self.edge_length,
-                "offset": self._offset, "shape_xy": np.concatenate(self._shapes),
-                "shape_start": shape_start, "seg_edge": self._seg_edge,
-                "seg_start": self._seg_start, "seg_a": self._seg_a, "seg_b": self._seg_b,
-                "scale": self._scale, "sample_seg": self._sample_seg,
-                "samples": self._samples, "spacing_m": np.array(self._spacing)}
+        return dict(self._arrays)
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], proj_params: str) -> RoadIndex:
@@ -120,18 +125,7 @@ class RoadIndex:
         import pyproj
 
         index = cls.__new__(cls)
-        index._proj = pyproj.Proj(projparams=proj_params)
-        index._offset = np.asarray(arrays["offset"], float)
-        index.edge_ids = np.asarray(arrays["edge_ids"])
-        index.edge_length = np.asarray(arrays["edge_length"], float)
-        index._index = {e: i for i, e in enumerate(index.edge_ids.tolist())}
-        xy, start = arrays["shape_xy"], arrays["shape_start"].tolist()
-        index._shapes = [xy[a:b] for a, b in zip(start[:-1], start[1:], strict=True)]
-        for name in ("seg_edge", "seg_start", "seg_a", "seg_b", "scale", "sample_seg",
-                     "samples"):
-            setattr(index, f"_{name}", np.asarray(arrays[name]))
-        index._spacing = float(arrays["spacing_m"])
-        index._tree = _kdtree(index._samples)
+        cls._restore(index, arrays, pyproj.Proj(projparams=proj_params))
         return index
 
     def edge_index(self, edge_id: str) -> int:

@@ -24,6 +24,12 @@ def _same(a, b) -> None:
     assert arrays_a.keys() == arrays_b.keys()
     for name, value in arrays_a.items():
         assert value.dtype == arrays_b[name].dtype and np.array_equal(value, arrays_b[name]), name
+    assert np.array_equal(a.graph.ids, b.graph.ids)
+    for name, value in a.graph.arrays().items():
+        assert np.array_equal(value, b.graph.arrays()[name]), name
+    assert all(np.array_equal(x, y) for x, y in zip(a.graph.successors, b.graph.successors,
+                                                    strict=True))
+    assert np.array_equal(a.graph.weights, b.graph.weights)
     assert a.region == b.region
     assert list(a.successors.items()) == list(b.successors.items())
     assert list(a.speed.items()) == list(b.speed.items())

@@ -1,9 +1,10 @@
 """What the co-simulation reads from a SUMO network file, cached by the file's content.
 
-Reading the whole-island Manhattan network with sumolib takes ~3 CPU s and indexing its lanes
-for snapping ~1 s, at every run start. :func:`load_net_data` keeps the result in
-``$EVSUMO_CACHE/roads`` (default ``~/.cache/evsumo/roads``), one ``.npz`` per network content
-(SHA-256 of the file's bytes), sumolib version and format, and reads it back in ~0.1 s. The
+Reading the whole-island Manhattan network with sumolib takes ~3 CPU s, indexing its lanes
+for snapping ~1 s and building its routing graph ~0.3 s, at every run start.
+:func:`load_net_data` keeps the result in ``$EVSUMO_CACHE/roads`` (default
+``~/.cache/evsumo/roads``), one ``.npz`` per network content (SHA-256 of the file's bytes),
+sumolib version and format, and reads it back in ~0.1 s. The
 arrays are stored as they were computed, so a run from the cache is the run from the file.
 A cache file that cannot be read is rebuilt; one that cannot be written is skipped (the run
 goes on from the file).
@@ -27,13 +28,15 @@ from evsumo.errors import EvsumoError
 from evsumo.network.load import net_region, read_net
 from evsumo.output.atomic import atomic_path
 from evsumo.region import Region
+from evsumo.travel.sumo_routing import EdgeGraph
 from evsumo.travel.sumo_snap import RoadIndex
 
 logger = logging.getLogger(__name__)
 
 CACHE_ENV = "EVSUMO_CACHE"
 #: bump when what is cached, or how it is computed, changes
-FORMAT = 1
+FORMAT = 2
+_GRAPH = "graph_"  # prefix of the routing graph's arrays in the file
 _LOCATION = ("netOffset", "convBoundary", "origBoundary", "projParameter")
 
 
@@ -42,6 +45,7 @@ class NetData:
     """The network as the co-simulation uses it."""
 
     roads: RoadIndex  # drivable lanes, for snapping
+    graph: EdgeGraph  # drivable edges and their connections, for routing
     region: Region  # the network's lat/lon box, widened
     successors: dict[str, tuple[str, ...]]  # normal edge -> the edges it leads to
     speed: dict[str, float]  # normal edge -> its speed limit (m/s)
@@ -87,7 +91,8 @@ def _from_net(net_file: Path, what: str) -> NetData:
     except EvsumoError as exc:
         raise EvsumoError(f"{what} {net_file}: {exc}") from None
     normal = [e for e in net.getEdges() if e.getFunction() == ""]
-    return NetData(roads, net_region(net, net_file),
+    return NetData(roads, EdgeGraph(net, roads.edge_ids, roads.edge_length),
+                   net_region(net, net_file),
                    {e.getID(): tuple(t.getID() for t in e.getOutgoing()) for e in normal},
                    {e.getID(): e.getSpeed() for e in normal})
 
@@ -105,6 +110,7 @@ def _location(net_file: Path) -> dict[str, str]:
 
 def _write(path: Path, data: NetData, location: dict[str, str]) -> None:
     arrays = data.roads.arrays()
+    arrays.update({_GRAPH + name: value for name, value in data.graph.arrays().items()})
     meta = {"location": location, "successors": data.successors, "speed": data.speed}
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as part, open(part, "wb") as fh:
@@ -116,11 +122,14 @@ def _read(path: Path, net_file: Path) -> NetData:
 
     with np.load(path, allow_pickle=False) as saved:
         arrays = {name: saved[name] for name in RoadIndex.SAVED}
+        graph = {name[len(_GRAPH):]: saved[name] for name in saved.files
+                 if name.startswith(_GRAPH)}
         meta = json.loads(str(saved["meta"]))
     location = meta["location"]
     net = sumolib.net.Net()
     net.setLocation(*(location[key] for key in _LOCATION))
     roads = RoadIndex.from_arrays(arrays, location["projParameter"])
-    return NetData(roads, net_region(net, net_file),
+    return NetData(roads, EdgeGraph.from_arrays(roads.edge_ids, roads.edge_length, graph),
+                   net_region(net, net_file),
                    {e: tuple(to) for e, to in meta["successors"].items()},
                    {e: float(v) for e, v in meta["speed"].items()})

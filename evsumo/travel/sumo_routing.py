@@ -95,27 +95,51 @@ class Path:
 
 
 class EdgeGraph:
-    """The drivable edges of a SUMO network and the connections between them."""
+    """The drivable edges of a SUMO network and the connections between them
+    (:meth:`arrays` and :meth:`from_arrays` save and restore it without the network file)."""
 
     def __init__(self, net, edge_ids: Sequence[str], edge_length: np.ndarray,
                  vclass: str = "passenger"):
         """``net``: a ``sumolib.net.Net``; ``edge_ids``/``edge_length``: the drivable edges
         and their lengths (m), the order of :class:`~evsumo.travel.sumo_snap.RoadIndex`."""
-        self.ids = np.asarray(edge_ids)
-        self.index = {e: i for i, e in enumerate(self.ids.tolist())}
-        self.length = np.asarray(edge_length, float)
-        self.speed = np.array([net.getEdge(e).getSpeed() for e in self.ids.tolist()], float)
-        #: where each edge ends (network x, y in m): straight-line bounds of search radii
-        self.end_xy = np.array([net.getEdge(e).getToNode().getCoord()[:2]
-                                for e in self.ids.tolist()], float)
+        ids = np.asarray(edge_ids).tolist()
+        index = {e: i for i, e in enumerate(ids)}
         rows, cols = [], []
-        for i, e in enumerate(self.ids.tolist()):
+        for i, e in enumerate(ids):
             for to, conns in net.getEdge(e).getOutgoing().items():
-                j = self.index.get(to.getID())
+                j = index.get(to.getID())
                 if j is not None and any(c.getFromLane().allows(vclass)
                                          and c.getToLane().allows(vclass) for c in conns):
                     rows.append(i)
                     cols.append(j)
+        self._restore(edge_ids, edge_length, {
+            "speed": np.array([net.getEdge(e).getSpeed() for e in ids], float),
+            "end_xy": np.array([net.getEdge(e).getToNode().getCoord()[:2] for e in ids], float),
+            "rows": np.asarray(rows, np.intp), "cols": np.asarray(cols, np.intp)})
+
+    @classmethod
+    def from_arrays(cls, edge_ids: Sequence[str], edge_length: np.ndarray,
+                    arrays: dict[str, np.ndarray]) -> EdgeGraph:
+        """The graph :meth:`arrays` described, on the same drivable edges."""
+        graph = cls.__new__(cls)
+        cls._restore(graph, edge_ids, edge_length, arrays)
+        return graph
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The graph beyond its edges and lengths: edge speeds and ends, connections."""
+        return {"speed": self.speed, "end_xy": self.end_xy,
+                "rows": self._rows, "cols": self._cols}
+
+    def _restore(self, edge_ids: Sequence[str], edge_length: np.ndarray,
+                 arrays: dict[str, np.ndarray]) -> None:
+        self.ids = np.asarray(edge_ids)
+        self.index = {e: i for i, e in enumerate(self.ids.tolist())}
+        self.length = np.asarray(edge_length, float)
+        self.speed = np.asarray(arrays["speed"], float)
+        #: where each edge ends (network x, y in m): straight-line bounds of search radii
+        self.end_xy = np.asarray(arrays["end_xy"], float)
+        self._rows, self._cols = arrays["rows"], arrays["cols"]
+        rows, cols = self._rows, self._cols
         n = len(self.ids)
         ones = np.ones(len(rows))
         self._fw = csr_matrix((ones, (rows, cols)), shape=(n, n))

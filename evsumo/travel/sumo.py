@@ -36,15 +36,15 @@ import simpy
 
 from evsumo.errors import EvsumoError
 from evsumo.network.build import resolve_net, sumo_binary
-from evsumo.network.load import net_region, read_net
-from evsumo.network.traffic import load_profile
+from evsumo.network.traffic import load_profile, load_spatial_profile
 from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_arrivals import ArrivalCheck, Seen
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
+from evsumo.travel.sumo_netdata import load_net_data
 from evsumo.travel.sumo_options import check_extra_args, in_run_folder, option_names, option_value
-from evsumo.travel.sumo_routing import EdgeGraph, FleetRouter
-from evsumo.travel.sumo_snap import RoadIndex, SnapReport
-from evsumo.travel.sumo_speed import HourlySpeedFactor
+from evsumo.travel.sumo_routing import FleetRouter
+from evsumo.travel.sumo_snap import SnapReport
+from evsumo.travel.sumo_speed import EdgeSpeedFactors, HourlySpeedFactor
 from evsumo.travel.teleport import TeleportTravel
 
 logger = logging.getLogger(__name__)
@@ -112,7 +112,7 @@ class SumoTravel(TravelModel):
                  snap_max_m: float = 200.0,
                  gui: bool = False, outputs: tuple[str, ...] = (),
                  background: BackgroundTraffic | None = None,
-                 speed_factor: HourlySpeedFactor | None = None,
+                 speed_factor: HourlySpeedFactor | EdgeSpeedFactors | None = None,
                  extra_args: tuple[str, ...] = (), seed: int = 0, start_hour: float = 0.0,
                  traffic_profile: str = "", target_mph: tuple[float, ...] = ()):
         """``speed_factor``: mean speed factor of all vehicles per hour (default SUMO's);
@@ -140,18 +140,14 @@ class SumoTravel(TravelModel):
         self.start_hour, self.traffic_profile = float(start_hour), traffic_profile
         self.target_mph = tuple(target_mph)
         self.extra_args, self.seed = tuple(extra_args), int(seed)
-        net = read_net(self.net_file, "sumo.net")
-        try:
-            self.roads = RoadIndex(net)
-        except EvsumoError as exc:
-            raise EvsumoError(f"sumo.net {self.net_file}: {exc}") from None
-        self.region = net_region(net, self.net_file)
-        self._router = FleetRouter(EdgeGraph(net, self.roads.edge_ids, self.roads.edge_length),
-                                   reroute_interval_s)
+        net = load_net_data(self.net_file, "sumo.net")
+        self.roads, self.region = net.roads, net.region
+        #: drivable edge -> its lane's length (m), as plain floats: looked up per route edge
+        self._edge_m = dict(zip(self.roads.edge_ids.tolist(), self.roads.edge_length.tolist(),
+                                strict=True))
+        self._router = FleetRouter(net.graph, reroute_interval_s)
         self._car_leg: dict[int, SumoLeg] = {}  # car -> its latest leg
-        self._successors = {e.getID(): tuple(t.getID() for t in e.getOutgoing())
-                            for e in net.getEdges() if e.getFunction() == ""}
-        self._speed = {e.getID(): e.getSpeed() for e in net.getEdges() if e.getFunction() == ""}
+        self._successors, self._speed = net.successors, net.speed
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
         self._driving: dict[str, SumoLeg] = {}  # SUMO vehicle id -> leg
@@ -163,8 +159,9 @@ class SumoTravel(TravelModel):
                           "removed_vehicles": 0, "unroutable_legs": 0,
                           "vanished_vehicles": 0, "sumo_errors": 0, "far_points": 0,
                           "eta_calls": 0}
-        self._wall = {"sumo_step_s_wall": 0.0, "routing_s_wall": 0.0, "routing_s_cpu": 0.0,
-                      "eta_s_cpu": 0.0}
+        # wall and CPU (process) seconds in SUMO's steps, routing and ETAs
+        self._wall = {"sumo_step_s_wall": 0.0, "routing_s_wall": 0.0, "sumo_step_s_cpu": 0.0,
+                      "routing_s_cpu": 0.0, "eta_s_cpu": 0.0}
         self._legs = 0
         self._sumo = None
         self._errors: tuple = ()
@@ -188,10 +185,11 @@ class SumoTravel(TravelModel):
         name = str(scenario.resolve(s.net)) if is_file else s.net
         net = resolve_net(name, scenario.data_dir)
         bg_file = scenario.resolve(s.background_file) if s.background_file else None
-        profile = None
+        profile = spatial = None
         if (s.traffic_profile and bg_file is None and s.background_rate_per_h == 0
                 and not is_file):
             profile = load_profile(name, net)  # the calibrated traffic, if any
+            spatial = load_spatial_profile(name, net)
         start_h = scenario.start.hour + scenario.start.minute / 60.0
         if profile is None:
             traffic = {"background": BackgroundTraffic(bg_file, s.background_rate_per_h, seed + 1)}
@@ -203,6 +201,11 @@ class SumoTravel(TravelModel):
                                                        start_h),
                        "speed_factor": HourlySpeedFactor(profile.speed_factor, start_h),
                        "traffic_profile": source, "target_mph": profile.target_mph}
+        if spatial is not None:  # spatial speed factors replace the hourly ones (issue 12 §2)
+            logger.info("note: edge speeds from %s (%s)", spatial.path, spatial.describe())
+            traffic["speed_factor"] = EdgeSpeedFactors.from_profile(spatial, start_h)
+            traffic["traffic_profile"] = (f"{traffic.get('traffic_profile', '')}; "
+                                          f"{spatial.path} ({spatial.describe()})").lstrip("; ")
         return cls(net, estimator, mode=s.mode, step_s=s.step_s, routing=s.routing,
                    reroute_interval_s=s.reroute_interval_s, snap_max_m=s.snap_max_m, gui=s.gui,
                    outputs=s.outputs, extra_args=s.extra_args, seed=seed, start_hour=start_h,
@@ -280,7 +283,7 @@ class SumoTravel(TravelModel):
         self._sumo = sumo
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", FLEET_TYPE)
         sumo.vehicletype.copy("DEFAULT_VEHTYPE", BACKGROUND_TYPE)
-        self._check = ArrivalCheck(self.mode == "micro", self.step_s, self._length,
+        self._check = ArrivalCheck(self.mode == "micro", self.step_s, self._edge_m.__getitem__,
                                    self._speed.__getitem__, sumo.vehicletype.getAccel(FLEET_TYPE))
         self.speed_factor.apply(sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
         self.background.bind(self.roads.edge_ids, self.roads.edge_length)
@@ -527,12 +530,13 @@ class SumoTravel(TravelModel):
 
     def _refresh_weights(self) -> None:
         """Re-read the edge times from SUMO when ``reroute_interval_s`` has passed."""
-        edge = self._sumo.edge
-        ids = self._router.graph.ids.tolist()
+        if not self._router.due(self._sumo_t):
+            return
+        edge, ids = self._sumo.edge, self._router.graph.ids
         self._router.refresh(
             self._sumo_t,
-            lambda: np.fromiter((edge.getLastStepMeanSpeed(e) for e in ids), float, len(ids)),
-            self.speed_factor.factor_at(self._sumo_t))
+            lambda: np.fromiter(map(edge.getLastStepMeanSpeed, ids.tolist()), float, len(ids)),
+            self.speed_factor.edge_factors(ids, self._sumo_t))  # per edge with a spatial profile
 
     def _route(self, o_edge: str, o_pos: float, d_edge: str, d_pos: float) -> tuple[str, ...]:
         """Edges from (o_edge, o_pos) to (d_edge, d_pos); empty when unroutable."""
@@ -586,12 +590,9 @@ class SumoTravel(TravelModel):
         if micro_m is not None:
             metres = micro_m
         else:
-            metres = sum(self._length(e) for e in edges[:index]) + pos - o_pos
-        length = self._length(edge)
+            metres = sum(map(self._edge_m.__getitem__, edges[:index])) + pos - o_pos
+        length = self._edge_m[edge]
         return edge, float(min(max(pos, 0.1), max(length - 0.1, 0.1))), float(metres)
-
-    def _length(self, edge: str) -> float:
-        return float(self.roads.edge_length[self.roads.edge_index(edge)])
 
     def _stepper(self):
         """SimPy process: step SUMO while vehicles drive, pause when none do."""
@@ -623,18 +624,20 @@ class SumoTravel(TravelModel):
             self._die(f"SUMO failed at t={self._sumo_t:g} s: {exc}")
 
     def _step(self, target: float) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             self._sumo.simulationStep(target)
         finally:
             self._wall["sumo_step_s_wall"] += time.perf_counter() - t0
+            self._wall["sumo_step_s_cpu"] += time.process_time() - c0
         self._sumo_t = self._sumo.simulation.getTime()
         self._counters["sumo_steps"] += 1
         self.speed_factor.apply(self._sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
 
     def _collect(self) -> None:
-        """After one step: fire arrivals; fail the legs of vehicles SUMO removed, collided or
-        lost; count teleports; then note where the fleet vehicles still driving are."""
+        """After one step: fire arrivals; fail the legs of vehicles SUMO removed or collided;
+        count teleports; then note where the fleet vehicles still driving are, failing the
+        legs of those SUMO lost (see :mod:`~evsumo.travel.sumo_arrivals`)."""
         sim = self._sumo.simulation
         for vid in sim.getStartingTeleportIDList():
             self._counters["sumo_teleports"] += 1
@@ -656,12 +659,8 @@ class SumoTravel(TravelModel):
                 self._arrived(leg)
             else:
                 self._gone(vid, leg, "removed", "removed_vehicles")
-        if self._driving:
-            live = set(self._sumo.vehicle.getIDList())
-            live.update(sim.getPendingVehicles())
-            for vid in [v for v in self._driving if v not in live]:
-                self._gone(vid, self._driving.pop(vid), "vanished", "vanished_vehicles")
-        self._check.observe(self._sumo, self._sumo_t)
+        for vid in self._check.observe(self._sumo, self._sumo_t, self._errors):
+            self._gone(vid, self._driving.pop(vid), "vanished", "vanished_vehicles")
 
     def _gone(self, vid: str, leg: SumoLeg, reason: str, counter: str) -> None:
         """Fail a leg whose vehicle left SUMO without arriving; the car stands where it was
@@ -679,7 +678,8 @@ class SumoTravel(TravelModel):
         edges = leg.edges
         o_pos = leg.origin_road[1]
         d_edge, d_pos = leg.dest_road
-        metres = sum(self._length(e) for e in edges) - o_pos - self._length(edges[-1]) + d_pos
+        length = self._edge_m
+        metres = sum(map(length.__getitem__, edges)) - o_pos - length[edges[-1]] + d_pos
         duration = self.env.now - leg.start_s
         self._pos[leg.car] = (d_edge, d_pos)
         started = int(leg.start_s // 3600)

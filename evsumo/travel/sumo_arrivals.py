@@ -12,7 +12,9 @@ step; meso (whose positions are segment starts and whose speeds can be invalid),
 fastest lane speed of the route, from the end of the edge it was on. A vehicle is looked at
 after every step once it could arrive within the next one, and at most every
 :data:`LOOK_EVERY_S` before that. A removal within one step's reach of the destination counts
-as an arrival (misreporting at most one step's drive).
+as an arrival (misreporting at most one step's drive). A look also finds a vehicle that SUMO no
+longer knows although it never left in a step (removed between steps by someone else): it
+vanished, found at most :data:`LOOK_EVERY_S` late, without listing SUMO's vehicles every step.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ class _Watched:
     after: tuple[float, ...]  # after[i]: length of edges[i:-1], the middle of the route
     d_pos: float
     top_mps: float  # fastest any vehicle can drive on the route
+    step_m: float  # how far that is in one step
     seen: Seen
     seen_t: float
     look_t: float
@@ -58,16 +61,17 @@ class ArrivalCheck:
         the fleet vehicle type's maximum acceleration."""
         self.micro, self.step_s = micro, float(step_s)
         self._length, self._speed, self._accel = length, speed, float(accel_mps2)
+        self._max_steps = LOOK_EVERY_S / self.step_s
         self._watched: dict[str, _Watched] = {}
 
     def watch(self, vid: str, edges: Sequence[str], o_pos: float, d_pos: float,
               now: float) -> None:
         """Start watching a vehicle added to SUMO at ``o_pos`` on ``edges[0]`` at ``now``."""
         edges = tuple(edges)
-        middle = [self._length(e) for e in edges[:-1]] + [0.0]
+        middle = [*map(self._length, edges[:-1]), 0.0]
         after = tuple(accumulate(reversed(middle)))[::-1]
-        top = _SPEED_FACTOR_MAX * max(self._speed(e) for e in edges)
-        self._watched[vid] = _Watched(edges, after, float(d_pos), top,
+        top = _SPEED_FACTOR_MAX * max(map(self._speed, edges))
+        self._watched[vid] = _Watched(edges, after, float(d_pos), top, top * self.step_s,
                                       Seen(edges[0], o_pos, 0, 0.0), now, now)
 
     def forget(self, vid: str) -> Seen | None:
@@ -80,13 +84,22 @@ class ArrivalCheck:
         if vid in self._watched:
             self._watched[vid].teleporting = starting
 
-    def observe(self, sumo, now: float) -> None:
-        """After a step: look at the watched vehicles (all in SUMO) that are due."""
+    def observe(self, sumo, now: float, errors: tuple) -> list[str]:
+        """After a step: look at the watched vehicles that are due; returns those SUMO does
+        not know (``errors``: what the ``sumo`` module raises for an unknown vehicle)."""
         v = sumo.vehicle
+        road_of, pos_of = v.getRoadID, v.getLanePosition
+        micro, step_s, max_steps = self.micro, self.step_s, self._max_steps
+        remaining = self._remaining_m
+        unknown = []
         for vid, w in self._watched.items():
             if now < w.look_t:
                 continue
-            road = v.getRoadID(vid)
+            try:
+                road = road_of(vid)
+            except errors:
+                unknown.append(vid)
+                continue
             if not road:  # not inserted yet, or teleporting
                 w.look_t = now
                 continue
@@ -94,10 +107,11 @@ class ArrivalCheck:
                 index = w.edges.index(road, w.seen.index)
             except ValueError:
                 index = v.getRouteIndex(vid)
-            speed = v.getSpeed(vid) if self.micro else 0.0
-            w.seen, w.seen_t = Seen(road, v.getLanePosition(vid), index, speed), now
-            steps = math.floor((self._remaining_m(w) - _MARGIN_M) / (w.top_mps * self.step_s))
-            w.look_t = now + self.step_s * min(max(steps, 1), LOOK_EVERY_S / self.step_s)
+            w.seen = Seen(road, pos_of(vid), index, v.getSpeed(vid) if micro else 0.0)
+            w.seen_t = now
+            steps = math.floor((remaining(w) - _MARGIN_M) / w.step_m)
+            w.look_t = now + step_s * min(max(steps, 1), max_steps)
+        return unknown
 
     def seen(self, vid: str) -> Seen:
         """Where a watched vehicle was when last looked at."""
@@ -113,12 +127,16 @@ class ArrivalCheck:
     def _remaining_m(self, w: _Watched) -> float:
         """A lower bound of the route length from where it was seen to its target."""
         s = w.seen
-        last = len(w.edges) - 1
-        index = min(max(s.index, 0), last)
-        on_junction = s.road.startswith(":")
+        last = len(w.after) - 1
+        index = 0 if s.index < 0 else last if s.index > last else s.index
+        on_junction = s.road[:1] == ":"
+        if not self.micro:
+            if index == last:
+                return w.after[last] + w.d_pos if on_junction else 0.0
+            return w.after[index + 1] + w.d_pos
         if index == last and not on_junction:
-            return max(w.d_pos - s.pos, 0.0) if self.micro else 0.0
-        rest = 0.0 if on_junction or not self.micro else self._length(w.edges[index]) - s.pos
+            return max(w.d_pos - s.pos, 0.0)
+        rest = 0.0 if on_junction else self._length(w.edges[index]) - s.pos
         return max(rest, 0.0) + w.after[min(index + 1, last)] + w.d_pos
 
     def _reach_m(self, w: _Watched, elapsed_s: float) -> float:

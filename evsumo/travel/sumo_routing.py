@@ -30,9 +30,10 @@ _SLOWER_MPS = 0.1
 MIN_SPEED_MPS = 0.5
 _MIN_WEIGHT_S = 1e-3  # scipy's sparse Dijkstra needs positive arc weights
 #: a bounded search stops at SLACK x (straight-line time at the network's top speed) + MARGIN_S;
-#: a target it did not reach is searched again without bound
-SEARCH_SLACK = 2.5
+#: one that misses a target is repeated at RETRY_FACTOR x that bound, then without bound
+SEARCH_SLACK = 1.6
 SEARCH_MARGIN_S = 60.0
+RETRY_FACTOR = 2.0
 _NO_PRED = -9999  # scipy's predecessor of a source or an unreached node
 
 
@@ -94,27 +95,51 @@ class Path:
 
 
 class EdgeGraph:
-    """The drivable edges of a SUMO network and the connections between them."""
+    """The drivable edges of a SUMO network and the connections between them
+    (:meth:`arrays` and :meth:`from_arrays` save and restore it without the network file)."""
 
     def __init__(self, net, edge_ids: Sequence[str], edge_length: np.ndarray,
                  vclass: str = "passenger"):
         """``net``: a ``sumolib.net.Net``; ``edge_ids``/``edge_length``: the drivable edges
         and their lengths (m), the order of :class:`~evsumo.travel.sumo_snap.RoadIndex`."""
-        self.ids = np.asarray(edge_ids)
-        self.index = {e: i for i, e in enumerate(self.ids.tolist())}
-        self.length = np.asarray(edge_length, float)
-        self.speed = np.array([net.getEdge(e).getSpeed() for e in self.ids.tolist()], float)
-        #: where each edge ends (network x, y in m): straight-line bounds of search radii
-        self.end_xy = np.array([net.getEdge(e).getToNode().getCoord()[:2]
-                                for e in self.ids.tolist()], float)
+        ids = np.asarray(edge_ids).tolist()
+        index = {e: i for i, e in enumerate(ids)}
         rows, cols = [], []
-        for i, e in enumerate(self.ids.tolist()):
+        for i, e in enumerate(ids):
             for to, conns in net.getEdge(e).getOutgoing().items():
-                j = self.index.get(to.getID())
+                j = index.get(to.getID())
                 if j is not None and any(c.getFromLane().allows(vclass)
                                          and c.getToLane().allows(vclass) for c in conns):
                     rows.append(i)
                     cols.append(j)
+        self._restore(edge_ids, edge_length, {
+            "speed": np.array([net.getEdge(e).getSpeed() for e in ids], float),
+            "end_xy": np.array([net.getEdge(e).getToNode().getCoord()[:2] for e in ids], float),
+            "rows": np.asarray(rows, np.intp), "cols": np.asarray(cols, np.intp)})
+
+    @classmethod
+    def from_arrays(cls, edge_ids: Sequence[str], edge_length: np.ndarray,
+                    arrays: dict[str, np.ndarray]) -> EdgeGraph:
+        """The graph :meth:`arrays` described, on the same drivable edges."""
+        graph = cls.__new__(cls)
+        cls._restore(graph, edge_ids, edge_length, arrays)
+        return graph
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The graph beyond its edges and lengths: edge speeds and ends, connections."""
+        return {"speed": self.speed, "end_xy": self.end_xy,
+                "rows": self._rows, "cols": self._cols}
+
+    def _restore(self, edge_ids: Sequence[str], edge_length: np.ndarray,
+                 arrays: dict[str, np.ndarray]) -> None:
+        self.ids = np.asarray(edge_ids)
+        self.index = {e: i for i, e in enumerate(self.ids.tolist())}
+        self.length = np.asarray(edge_length, float)
+        self.speed = np.asarray(arrays["speed"], float)
+        #: where each edge ends (network x, y in m): straight-line bounds of search radii
+        self.end_xy = np.asarray(arrays["end_xy"], float)
+        self._rows, self._cols = arrays["rows"], arrays["cols"]
+        rows, cols = self._rows, self._cols
         n = len(self.ids)
         ones = np.ones(len(rows))
         self._fw = csr_matrix((ones, (rows, cols)), shape=(n, n))
@@ -154,7 +179,8 @@ class FleetRouter:
     def __init__(self, graph: EdgeGraph, interval_s: float, cache_trees: int = 128,
                  bounded: bool = True):
         """``bounded``: searches stop near their targets (:meth:`EdgeGraph.radius`) and are
-        repeated without bound for a target they miss; False: every search is complete."""
+        repeated farther, then without bound, for a target they miss; False: every search is
+        complete."""
         if not interval_s > 0:
             raise EvsumoError(f"routing: the weight update interval must be > 0 s, got "
                               f"{interval_s!r}")
@@ -169,18 +195,22 @@ class FleetRouter:
 
     # ------------------------------------------------------------------ weights
 
+    def due(self, now_s: float) -> bool:
+        """Whether the edge times are to be re-read at ``now_s``."""
+        return now_s >= self._updated_s + self.interval_s
+
     def refresh(self, now_s: float, mean_speed: Callable[[], np.ndarray],
-                speed_factor: float) -> bool:
+                speed_factor: float | np.ndarray) -> bool:
         """Re-read the edge times if ``interval_s`` has passed since the last read (or there
         was none): ``mean_speed()`` gives SUMO's last-step mean speed per edge (m/s; free
-        flow on an empty edge). Returns whether the weights changed; the cache is then
-        emptied."""
-        if now_s < self._updated_s + self.interval_s:
+        flow on an empty edge); ``speed_factor``: one for all edges or one per edge (a spatial
+        profile). Returns whether the weights changed; the cache is then emptied."""
+        if not self.due(now_s):
             return False
         g = self.graph
         free = g.speed * speed_factor
         seen = np.asarray(mean_speed(), float)
-        slowed = seen < g.speed * min(speed_factor, 1.0) - _SLOWER_MPS
+        slowed = seen < g.speed * np.minimum(speed_factor, 1.0) - _SLOWER_MPS
         speed = np.where(slowed, np.maximum(seen, MIN_SPEED_MPS), free)
         g.set_weights(g.length / speed)
         self._trees.clear()
@@ -208,7 +238,9 @@ class FleetRouter:
         found = self.graph.search(edge, forward, limit)
         if not _reaches(found, targets, every):
             self.counters["route_searches_repeated"] += 1
-            found = self.graph.search(edge, forward)
+            found = self.graph.search(edge, forward, limit * RETRY_FACTOR)
+            if not _reaches(found, targets, every):
+                found = self.graph.search(edge, forward)
         self._trees[key] = found
         return found
 

@@ -45,15 +45,20 @@ class Snapped:
 
 
 class RoadIndex:
-    """Spatial index of the lanes a ``vclass`` vehicle may drive on, in network coordinates."""
+    """Spatial index of the lanes a ``vclass`` vehicle may drive on, in network coordinates.
+
+    :meth:`arrays` and :meth:`from_arrays` save and restore it without the network file.
+    """
+
+    #: the arrays that make an index (with the network's projection: :meth:`from_arrays`)
+    SAVED = ("edge_ids", "edge_length", "offset", "shape_xy", "shape_start", "seg_edge",
+             "seg_start", "seg_a", "seg_b", "scale", "sample_seg", "samples", "spacing_m")
 
     def __init__(self, net, vclass: str = "passenger", spacing_m: float = 5.0):
         """``net`` is a ``sumolib.net.Net`` read with geo-reference (a ``projParameter``)."""
         if not net.hasGeoProj():
             raise EvsumoError("the SUMO network has no geo-reference (projParameter): "
                               "cannot place latitude/longitude points on it")
-        self._proj = net.getGeoProj()
-        self._offset = np.asarray(net.getLocationOffset(), float)
         ids, lengths, shapes = [], [], []
         for edge in net.getEdges():
             if edge.getFunction() != "" or not edge.allows(vclass):
@@ -64,10 +69,6 @@ class RoadIndex:
             shapes.append(np.asarray(lane.getShape(), float)[:, :2])
         if not ids:
             raise EvsumoError(f"the SUMO network has no edge a {vclass} vehicle may use")
-        self.edge_ids = np.array(ids)
-        self.edge_length = np.array(lengths)
-        self._index = {e: i for i, e in enumerate(ids)}
-        self._shapes = shapes
         seg_edge: list[int]
         samples, seg_edge, seg_start, seg_a, seg_b, scale = [], [], [], [], [], []
         seg_of_sample = []
@@ -87,15 +88,45 @@ class RoadIndex:
             seg_a.append(a)
             seg_b.append(b)
             scale.append(lengths[i] / total)
-        self._seg_edge = np.asarray(seg_edge)
-        self._seg_start = np.concatenate(seg_start)
-        self._seg_a, self._seg_b = np.concatenate(seg_a), np.concatenate(seg_b)
-        self._scale = np.asarray(scale)
-        self._sample_seg = np.concatenate(seg_of_sample)
-        from scipy.spatial import cKDTree  # here: importing the module stays light (CLI help)
+        arrays = {"edge_ids": np.array(ids), "edge_length": np.array(lengths),
+                  "offset": np.asarray(net.getLocationOffset(), float),
+                  "shape_xy": np.concatenate(shapes),
+                  "shape_start": np.cumsum([0] + [len(s) for s in shapes]),
+                  "seg_edge": np.asarray(seg_edge), "seg_start": np.concatenate(seg_start),
+                  "seg_a": np.concatenate(seg_a), "seg_b": np.concatenate(seg_b),
+                  "scale": np.asarray(scale), "sample_seg": np.concatenate(seg_of_sample),
+                  "samples": np.concatenate(samples), "spacing_m": np.array(float(spacing_m))}
+        self._restore(arrays, net.getGeoProj())
 
-        self._tree = cKDTree(np.concatenate(samples))
-        self._spacing = float(spacing_m)
+    def _restore(self, arrays: dict[str, np.ndarray], proj) -> None:
+        """Take the index's arrays (:attr:`SAVED`) and build what is derived from them."""
+        self._arrays = {name: arrays[name] for name in self.SAVED}
+        self._proj = proj
+        self.edge_ids = np.asarray(arrays["edge_ids"])
+        self.edge_length = np.asarray(arrays["edge_length"], float)
+        self._offset = np.asarray(arrays["offset"], float)
+        self._index = {e: i for i, e in enumerate(self.edge_ids.tolist())}
+        xy, start = arrays["shape_xy"], arrays["shape_start"].tolist()
+        self._shapes = [xy[a:b] for a, b in zip(start[:-1], start[1:], strict=True)]
+        self._seg_edge, self._seg_start = arrays["seg_edge"], arrays["seg_start"]
+        self._seg_a, self._seg_b = arrays["seg_a"], arrays["seg_b"]
+        self._scale, self._sample_seg = arrays["scale"], arrays["sample_seg"]
+        self._spacing = float(arrays["spacing_m"])
+        self._tree = _kdtree(arrays["samples"])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The index as named arrays (:attr:`SAVED`)."""
+        return dict(self._arrays)
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], proj_params: str) -> RoadIndex:
+        """The index :meth:`arrays` described, on the network projection ``proj_params``
+        (its ``projParameter``); a KeyError if an array is missing."""
+        import pyproj
+
+        index = cls.__new__(cls)
+        cls._restore(index, arrays, pyproj.Proj(projparams=proj_params))
+        return index
 
     def edge_index(self, edge_id: str) -> int:
         """Index of ``edge_id`` in :attr:`edge_ids` (KeyError if not drivable)."""
@@ -157,3 +188,9 @@ class RoadIndex:
         x, y = np.interp(along, cum, shape[:, 0]), np.interp(along, cum, shape[:, 1])
         lat, lon = self.to_latlon(np.array([x, y]))
         return float(lat[0]), float(lon[0])
+
+
+def _kdtree(points: np.ndarray):
+    from scipy.spatial import cKDTree  # here: importing the module stays light (CLI help)
+
+    return cKDTree(points)

@@ -34,3 +34,29 @@ def grid(tmp_path_factory) -> Path:
     from evsumo.network.build import grid_network
 
     return grid_network(tmp_path_factory.mktemp("grid") / "grid.net.xml", 8, 200.0)
+
+
+@pytest.fixture(scope="session")
+def stub_grid(tmp_path_factory) -> Path:
+    """A grid with dead-end stubs and no turnarounds: the inbound stubs cannot be reached."""
+    from evsumo.network.build import grid_network
+
+    return grid_network(tmp_path_factory.mktemp("stub") / "stub.net.xml", 4, 200.0,
+                        extra=("--no-turnarounds", "--grid.attach-length", "100"))
+
+
+@pytest.fixture
+def grid_run(tmp_path):
+    """``grid_run(net, **SumoTravel options)``: a started :class:`GridRun`, closed after the
+    test."""
+    from sumo_grid import GridRun
+
+    made: list[GridRun] = []
+
+    def make(net: Path, **kwargs) -> GridRun:
+        made.append(GridRun(net, tmp_path / f"run{len(made)}", **kwargs))
+        return made[-1]
+
+    yield make
+    for run in made:
+        run.close()

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import simpy
 
 from evsumo.travel.sumo import SumoTravel
@@ -33,6 +34,12 @@ class GridRun:
         s = self.travel.snap([lat], [lon])
         assert s.ok[0]
         return float(s.lat[0]), float(s.lon[0])
+
+    def random_points(self, n: int, seed: int = 0) -> list[tuple[float, float]]:
+        """``n`` snapped points 60 m along random edges."""
+        rng = np.random.default_rng(seed)
+        ids = self.travel.roads.edge_ids
+        return [self.point(ids[i], 60.0) for i in rng.integers(0, len(ids), n)]
 
     def park(self, car: int, edge: str, pos: float) -> tuple[float, float]:
         """Place ``car`` at ``pos`` m along ``edge``; returns its point."""

@@ -4,31 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sumo_grid import METERS_PER_MILE, GridRun, jam
-
-from evsumo.network.build import grid_network
+from sumo_grid import METERS_PER_MILE, jam
 
 pytestmark = pytest.mark.sumo
-
-
-@pytest.fixture(scope="module")
-def stub_grid(tmp_path_factory):
-    """A grid with dead-end stubs and no turnarounds: the inbound stubs cannot be reached."""
-    return grid_network(tmp_path_factory.mktemp("stub") / "stub.net.xml", 4, 200.0,
-                        extra=("--no-turnarounds", "--grid.attach-length", "100"))
-
-
-@pytest.fixture
-def grid_run(tmp_path):
-    made: list[GridRun] = []
-
-    def make(net, **kwargs) -> GridRun:
-        made.append(GridRun(net, tmp_path / f"run{len(made)}", **kwargs))
-        return made[-1]
-
-    yield make
-    for run in made:
-        run.close()
 
 
 def test_car_behind_a_jam_gets_the_longer_eta_and_arrives_later(grid, grid_run):

@@ -16,19 +16,6 @@ pytestmark = pytest.mark.sumo
 CORRIDOR = ("C3D3", "D3E3")  # jammed stretch on the straight line B3 -> F3
 
 
-@pytest.fixture
-def grid_run(tmp_path):
-    made: list[GridRun] = []
-
-    def make(net, **kwargs) -> GridRun:
-        made.append(GridRun(net, tmp_path / f"run{len(made)}", **kwargs))
-        return made[-1]
-
-    yield make
-    for run in made:
-        run.close()
-
-
 def _drive_across_the_jam(g: GridRun):
     start = g.park(0, "B3C3", 10.0)
     jam(g.travel, CORRIDOR)

@@ -1,4 +1,5 @@
-"""SumoTravel against real SUMO (libsumo) on netgenerate grids, driven by a small SimPy harness."""
+"""SumoTravel against real SUMO (libsumo) on netgenerate grids, driven by a small SimPy harness
+(``GridRun``)."""
 
 from __future__ import annotations
 
@@ -14,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import simpy
+from sumo_grid import GridRun
 
 import evsumo
 from evsumo.errors import EvsumoError
 from evsumo.geo import uniform_on_sphere
-from evsumo.network.build import grid_network
 from evsumo.travel.sumo import SumoTravel
 from evsumo.travel.sumo_arrivals import LOOK_EVERY_S
 from evsumo.travel.sumo_background import BackgroundTraffic
@@ -27,48 +28,7 @@ from evsumo.travel.teleport import TeleportTravel
 pytestmark = pytest.mark.sumo
 
 
-@pytest.fixture(scope="module")
-def stub_grid(tmp_path_factory) -> Path:
-    """A grid with dead-end stubs and no turnarounds: the inbound stubs cannot be reached."""
-    return grid_network(tmp_path_factory.mktemp("stub") / "stub.net.xml", 4, 200.0,
-                        extra=("--no-turnarounds", "--grid.attach-length", "100"))
-
-
-class Harness:
-    """A SimPy environment with a started SumoTravel; closes SUMO at the end of the test."""
-
-    def __init__(self, net: Path, run_dir: Path, **kwargs):
-        self.env = simpy.Environment()
-        self.travel = SumoTravel(net, TeleportTravel(), **kwargs)
-        self.travel.start(self.env, run_dir)
-
-    def point(self, edge: str, pos: float) -> tuple[float, float]:
-        """A snapped point ``pos`` m along ``edge``."""
-        lat, lon = self.travel.roads.latlon_at(edge, pos)
-        s = self.travel.snap([lat], [lon])
-        assert s.ok[0]
-        return float(s.lat[0]), float(s.lon[0])
-
-    def random_points(self, n: int, seed: int = 0) -> list[tuple[float, float]]:
-        rng = np.random.default_rng(seed)
-        ids = self.travel.roads.edge_ids
-        return [self.point(ids[i], 60.0) for i in rng.integers(0, len(ids), n)]
-
-
-@pytest.fixture
-def harness(tmp_path):
-    made: list[Harness] = []
-
-    def make(net: Path, **kwargs) -> Harness:
-        made.append(Harness(net, tmp_path / f"run{len(made)}", **kwargs))
-        return made[-1]
-
-    yield make
-    for h in made:
-        h.travel.close()
-
-
-def _fleet_run(h: Harness, cars: int = 15, legs: int = 3, seed: int = 0) -> list[tuple]:
+def _fleet_run(h: GridRun, cars: int = 15, legs: int = 3, seed: int = 0) -> list[tuple]:
     """Cars doing random legs one after another; returns (car, end, miles, seconds, failed)."""
     points = h.random_points(30, seed)
     rng = np.random.default_rng(seed)
@@ -90,8 +50,8 @@ def _fleet_run(h: Harness, cars: int = 15, legs: int = 3, seed: int = 0) -> list
     return out
 
 
-def test_drives_arrive_with_sane_distance_and_time(grid, harness):
-    h = harness(grid, seed=3)
+def test_drives_arrive_with_sane_distance_and_time(grid, grid_run):
+    h = grid_run(grid, seed=3)
     a, b = h.point("A0A1", 20.0), h.point("A4A5", 150.0)  # straight north on column A
     h.travel.place(0, *a)
     leg = h.travel.drive(0, "pickup", a, b)
@@ -109,8 +69,8 @@ def test_drives_arrive_with_sane_distance_and_time(grid, harness):
     assert h.travel.stats()["sumo_legs"] == 1
 
 
-def test_many_cars_meso_and_leg_table(grid, harness, tmp_path):
-    h = harness(grid, seed=1)
+def test_many_cars_meso_and_leg_table(grid, grid_run, tmp_path):
+    h = grid_run(grid, seed=1)
     out = _fleet_run(h)
     assert len(out) == 45 and all(f is None for *_, f in out)
     assert all(d >= 0 and t >= 0 for _, _, d, t, _ in out)
@@ -119,14 +79,14 @@ def test_many_cars_meso_and_leg_table(grid, harness, tmp_path):
     assert csv[0].startswith("hour,local_hour,network_mean_speed_mph") and len(csv) >= 2
 
 
-def test_micro_mode(grid, harness):
-    h = harness(grid, mode="micro", step_s=1.0, seed=1)
+def test_micro_mode(grid, grid_run):
+    h = grid_run(grid, mode="micro", step_s=1.0, seed=1)
     out = _fleet_run(h, cars=5, legs=2)
     assert len(out) == 10 and all(f is None for *_, f in out)
 
 
-def test_interrupted_leg_reroutes_from_its_actual_edge(grid, harness):
-    h = harness(grid, seed=2)
+def test_interrupted_leg_reroutes_from_its_actual_edge(grid, grid_run):
+    h = grid_run(grid, seed=2)
     a, charger, pickup = h.point("A0A1", 10.0), h.point("F4F5", 100.0), h.point("C2D2", 50.0)
     h.travel.place(7, *a)
     leg = h.travel.drive(7, "to_charger", a, charger)
@@ -145,8 +105,8 @@ def test_interrupted_leg_reroutes_from_its_actual_edge(grid, harness):
     assert nxt.done.triggered and nxt.done.value.failed is None
 
 
-def test_unroutable_target_fails_the_leg_cleanly(stub_grid, harness):
-    h = harness(stub_grid, seed=1)
+def test_unroutable_target_fails_the_leg_cleanly(stub_grid, grid_run):
+    h = grid_run(stub_grid, seed=1)
     start = h.point("A1B1", 50.0)
     unreachable = next(e for e in h.travel.roads.edge_ids if e.startswith("left"))
     target = h.point(unreachable, 50.0)
@@ -161,8 +121,8 @@ def test_unroutable_target_fails_the_leg_cleanly(stub_grid, harness):
     assert ok.done.value.failed is None
 
 
-def test_vanished_vehicle_is_detected(grid, harness):
-    h = harness(grid, seed=1)
+def test_vanished_vehicle_is_detected(grid, grid_run):
+    h = grid_run(grid, seed=1)
     a, b = h.point("A0A1", 10.0), h.point("E4E5", 10.0)
     h.travel.place(0, *a)
     leg = h.travel.drive(0, "trip", a, b)
@@ -176,22 +136,22 @@ def test_vanished_vehicle_is_detected(grid, harness):
     assert h.travel.stats()["vanished_vehicles"] == 1
 
 
-def test_same_seed_same_results(grid, harness):
-    first = _fleet_run(harness(grid, seed=5), seed=4)
-    second = _fleet_run(harness(grid, seed=5), seed=4)
+def test_same_seed_same_results(grid, grid_run):
+    first = _fleet_run(grid_run(grid, seed=5), seed=4)
+    second = _fleet_run(grid_run(grid, seed=5), seed=4)
     assert first == second
 
 
-def test_off_network_point_is_counted(grid, harness):
-    h = harness(grid)
+def test_off_network_point_is_counted(grid, grid_run):
+    h = grid_run(grid)
     lat, lon = h.travel.roads.latlon_at("A0A1", 10.0)
     s = h.travel.snap([lat, lat + 0.1], [lon, lon])
     assert s.ok.tolist() == [True, False]
     assert h.travel.stats()["snap_dropped"] == 1 and h.travel.stats()["snap_points"] == 2
 
 
-def test_background_traffic_runs_beside_the_fleet(grid, harness):
-    h = harness(grid, seed=1, background=BackgroundTraffic(rate_per_h=3600.0, seed=1))
+def test_background_traffic_runs_beside_the_fleet(grid, grid_run):
+    h = grid_run(grid, seed=1, background=BackgroundTraffic(rate_per_h=3600.0, seed=1))
     out = _fleet_run(h, cars=5, legs=2)
     assert len(out) == 10 and all(f is None for *_, f in out)
     assert h.travel.stats()["background_inserted"] > 500
@@ -213,8 +173,8 @@ def test_bad_settings_are_errors(grid, tmp_path):
         BackgroundTraffic(tmp_path / "missing.rou.xml")
 
 
-def test_outputs_pass_through(grid, harness, tmp_path):
-    h = harness(grid, seed=1, outputs=("tripinfo",))
+def test_outputs_pass_through(grid, grid_run, tmp_path):
+    h = grid_run(grid, seed=1, outputs=("tripinfo",))
     _fleet_run(h, cars=3, legs=1)
     h.travel.close()
     written = tmp_path / "run0" / "sumo_tripinfo.xml.gz"
@@ -230,10 +190,10 @@ def _block(edge: str, pos: float) -> None:
     libsumo.vehicle.setStop("blocker", edge, pos=pos, duration=1e6)
 
 
-def test_car_removed_by_sumo_inside_a_step_is_a_failed_leg(grid, harness):
+def test_car_removed_by_sumo_inside_a_step_is_a_failed_leg(grid, grid_run):
     # micro, a jam SUMO clears by removing the waiting car inside simulationStep: SUMO lists
     # it among the arrived vehicles, and it must not be logged as an arrival
-    h = harness(grid, mode="micro", step_s=1.0, seed=1,
+    h = grid_run(grid, mode="micro", step_s=1.0, seed=1,
                 extra_args=("--time-to-teleport", "2", "--time-to-teleport.remove", "true"))
     a, b = h.point("A0A1", 10.0), h.point("A4A5", 150.0)
     _block("A2A3", 100.0)
@@ -257,7 +217,7 @@ def test_car_removed_by_sumo_inside_a_step_is_a_failed_leg(grid, harness):
     assert again.done.value.failed is None
 
 
-def test_car_removed_by_a_step_listener_is_a_failed_leg(grid, harness):
+def test_car_removed_by_a_step_listener_is_a_failed_leg(grid, grid_run):
     import libsumo
 
     class RemoveAt(libsumo.StepListener):
@@ -270,7 +230,7 @@ def test_car_removed_by_a_step_listener_is_a_failed_leg(grid, harness):
                 libsumo.vehicle.remove(self.vid)  # inside simulationStep, after SUMO's step
             return True
 
-    h = harness(grid, seed=1)  # meso, 5 s steps
+    h = grid_run(grid, seed=1)  # meso, 5 s steps
     a, b = h.point("A0A1", 10.0), h.point("E4E5", 150.0)
     h.travel.place(0, *a)
     leg = h.travel.drive(0, "pickup", a, b)
@@ -285,9 +245,9 @@ def test_car_removed_by_a_step_listener_is_a_failed_leg(grid, harness):
     assert 0 < r.distance_mi * 1609.344 < 40 * 14
 
 
-def test_arrivals_are_not_taken_for_removals(grid, harness):
+def test_arrivals_are_not_taken_for_removals(grid, grid_run):
     for mode, step in (("micro", 1.0), ("meso", 5.0)):
-        h = harness(grid, mode=mode, step_s=step, seed=2)
+        h = grid_run(grid, mode=mode, step_s=step, seed=2)
         out = _fleet_run(h, cars=10, legs=3, seed=2)
         assert len(out) == 30 and all(f is None for *_, f in out)
         assert h.travel.stats()["removed_vehicles"] == 0
@@ -312,9 +272,9 @@ def test_extra_args_may_not_write_outside_the_run_folder(grid, args, option):
         SumoTravel(grid, TeleportTravel(), extra_args=args)
 
 
-def test_extra_args_outputs_land_in_the_run_folder(grid, harness, tmp_path, monkeypatch):
+def test_extra_args_outputs_land_in_the_run_folder(grid, grid_run, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # SUMO would write a relative path here, beside the run
-    h = harness(grid, seed=1, extra_args=("--tripinfo-output", "my_trips.xml",
+    h = grid_run(grid, seed=1, extra_args=("--tripinfo-output", "my_trips.xml",
                                           "--statistic-output=s.xml",
                                           "--time-to-teleport", "300", "--fcd-output.geo", "true"))
     _fleet_run(h, cars=2, legs=1)
@@ -374,10 +334,10 @@ def test_temporary_folder_is_removed_after_ctrl_c(grid, tmp_path):
     assert list(tmp.glob("evsumo-sumo-*")) == []
 
 
-def test_car_removed_after_a_collision_fails_with_collision(grid, harness):
+def test_car_removed_after_a_collision_fails_with_collision(grid, grid_run):
     import libsumo
 
-    h = harness(grid, mode="micro", step_s=1.0, seed=1,
+    h = grid_run(grid, mode="micro", step_s=1.0, seed=1,
                 extra_args=("--collision.action", "remove", "--collision.check-junctions", "true"))
     a, b = h.point("A0A1", 10.0), h.point("A4A5", 150.0)
     _block("A1A2", 100.0)

@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -52,9 +53,9 @@ def replay_trips(net_file: Path, trips: pd.DataFrame, estimator: TeleportTravel,
     ``routing``: ``sumo.routing`` (None: SumoTravel's default)."""
     started, cpu0 = time.perf_counter(), time.process_time()
     say = log or (lambda _msg: None)
+    chosen: dict[str, Any] = {"routing": routing} if routing else {}
     travel = SumoTravel(net_file, estimator, mode=mode, step_s=step_s, seed=seed,
-                        background=background, speed_factor=speed_factor,
-                        **({"routing": routing} if routing else {}))
+                        background=background, speed_factor=speed_factor, **chosen)
     env = simpy.Environment()
     travel.start(env, None)
     n = len(trips)

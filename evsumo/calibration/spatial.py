@@ -291,7 +291,8 @@ def edge_speed_factors(model: CellModel, cells: NetworkCells):
 
     edge_cell = {e: int(c) for e, c in zip(cells.edge_ids.tolist(), cells.edge_cell.tolist(),
                                            strict=True) if c >= 0}
-    return EdgeSpeedFactors(edge_cell, model.base, model.factor, model.hour_group)
+    return EdgeSpeedFactors(edge_cell, model.base.tolist(), model.factor.tolist(),
+                            model.hour_group.tolist())
 
 
 def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | None = None,

@@ -417,8 +417,7 @@ class Simulation:
             # timeout, the process's own end event and generator switches, for one wait).
             full = self.env.timeout(hours * 3600)
             f.process[car] = full
-            full.callbacks.append(lambda event, car=car, charger=charger:
-                                  self._charged_full(car, charger, event))
+            full.callbacks.append(partial(self._charged_full, car, charger))
 
     # -- Algorithm 3: car charging --------------------------------------------------------
     def _charged_full(self, car: int, charger: int, full) -> None:

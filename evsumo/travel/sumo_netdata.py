@@ -21,6 +21,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -109,7 +110,7 @@ def _location(net_file: Path) -> dict[str, str]:
 
 
 def _write(path: Path, data: NetData, location: dict[str, str]) -> None:
-    arrays = data.roads.arrays()
+    arrays: dict[str, Any] = dict(data.roads.arrays())
     arrays.update({_GRAPH + name: value for name, value in data.graph.arrays().items()})
     meta = {"location": location, "successors": data.successors, "speed": data.speed}
     path.parent.mkdir(parents=True, exist_ok=True)

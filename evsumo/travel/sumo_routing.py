@@ -98,7 +98,7 @@ class EdgeGraph:
     """The drivable edges of a SUMO network and the connections between them
     (:meth:`arrays` and :meth:`from_arrays` save and restore it without the network file)."""
 
-    def __init__(self, net, edge_ids: Sequence[str], edge_length: np.ndarray,
+    def __init__(self, net, edge_ids: Sequence[str] | np.ndarray, edge_length: np.ndarray,
                  vclass: str = "passenger"):
         """``net``: a ``sumolib.net.Net``; ``edge_ids``/``edge_length``: the drivable edges
         and their lengths (m), the order of :class:`~evsumo.travel.sumo_snap.RoadIndex`."""
@@ -118,7 +118,7 @@ class EdgeGraph:
             "rows": np.asarray(rows, np.intp), "cols": np.asarray(cols, np.intp)})
 
     @classmethod
-    def from_arrays(cls, edge_ids: Sequence[str], edge_length: np.ndarray,
+    def from_arrays(cls, edge_ids: Sequence[str] | np.ndarray, edge_length: np.ndarray,
                     arrays: dict[str, np.ndarray]) -> EdgeGraph:
         """The graph :meth:`arrays` described, on the same drivable edges."""
         graph = cls.__new__(cls)
@@ -130,7 +130,7 @@ class EdgeGraph:
         return {"speed": self.speed, "end_xy": self.end_xy,
                 "rows": self._rows, "cols": self._cols}
 
-    def _restore(self, edge_ids: Sequence[str], edge_length: np.ndarray,
+    def _restore(self, edge_ids: Sequence[str] | np.ndarray, edge_length: np.ndarray,
                  arrays: dict[str, np.ndarray]) -> None:
         self.ids = np.asarray(edge_ids)
         self.index = {e: i for i, e in enumerate(self.ids.tolist())}

@@ -59,6 +59,13 @@ class Chargers:
         """BUSY when every post is occupied (paper §3)."""
         return bool(self.occupancy[charger] >= self.posts[charger])
 
+    def plane_miles(self, lat, lon) -> np.ndarray:
+        """Miles by the ranking geometry from each point to every station, shape
+        ``(points, stations)``."""
+        xy = to_local_xy_mi(np.atleast_1d(lat), np.atleast_1d(lon), self.lat_ref)
+        dx, dy = xy[:, :1] - self.xy[:, 0], xy[:, 1:] - self.xy[:, 1]
+        return np.abs(dx) + np.abs(dy) if self.p == 1 else np.hypot(dx, dy)
+
     def nearest(self, lat, lon, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Indices of the ``k`` nearest stations (by the ranking geometry) of each point."""
         xy = to_local_xy_mi(np.atleast_1d(lat), np.atleast_1d(lon), self.lat_ref)

@@ -228,8 +228,7 @@ class ChargingEta:
         """Per car, its ``k`` nearest stations and ``k`` nearest available ones by the ranking
         geometry, timed over the network; a station the network cannot reach is left out."""
         n = len(cars)
-        d = np.abs(to_local_xy_mi(lat, lon, chargers.lat_ref)[:, None, :] - chargers.xy)
-        plane = d.sum(axis=2) if chargers.p == 1 else np.hypot(d[..., 0], d[..., 1])
+        plane = chargers.plane_miles(lat, lon)
         picked = np.zeros(plane.shape, bool)
         rows = np.arange(n)[:, None]
         picked[rows, _smallest_per_row(plane, self.k)] = True

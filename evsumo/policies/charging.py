@@ -85,11 +85,9 @@ class ClosestAvailableCharger(ChargerChoice):
         """Station index per car, or -1 when none is acceptable."""
         if not np.count_nonzero(available):
             return np.full(len(lat), -1)
+        if len(lat) * chargers.size <= 50_000:  # a few cars: a direct distance matrix is cheapest
+            return np.where(available, chargers.plane_miles(lat, lon), np.inf).argmin(axis=1)
         xy = to_local_xy_mi(lat, lon, chargers.lat_ref)
-        if len(xy) * chargers.size <= 50_000:  # a few cars: a direct distance matrix is cheapest
-            dx, dy = xy[:, :1] - chargers.xy[:, 0], xy[:, 1:] - chargers.xy[:, 1]
-            dist = np.abs(dx) + np.abs(dy) if chargers.p == 1 else np.hypot(dx, dy)
-            return np.where(available, dist, np.inf).argmin(axis=1)
         ok = np.flatnonzero(available)
         _, idx = cKDTree(chargers.xy[ok]).query(xy, k=1, p=chargers.p)
         return ok[np.asarray(idx).reshape(-1)]

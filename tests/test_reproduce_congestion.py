@@ -73,6 +73,7 @@ def test_document_from_run_folders(runs_dir, tmp_path):
     kpis = tool.collect_congestion(runs_dir, seeds=3)
     assert sorted(kpis) == sorted(PICKUPS)  # the partial and the unmarked run are not collected
     text = tool.congestion_markdown(kpis, "manhattan", tmp_path / "absent.json",
+                                    tmp_path / "no-calls.json",
                                     tool.kept_discussion(tmp_path / "absent.md"))
     pickups = np.array(PICKUPS["estimate", "table3_4_power_of_10"])
     cells = row(text, "power-of-10")  # the first power-of-10 row is Table 3's pickup table
@@ -107,7 +108,7 @@ def test_discussion_is_kept_and_tables_rewritten(runs_dir, tmp_path):
                    f"{tool.DISCUSSION_END}\nold tail\n")
     kpis = tool.collect_congestion(runs_dir, seeds=3)
     text = tool.congestion_markdown(kpis, "manhattan", tmp_path / "absent.json",
-                                    tool.kept_discussion(doc))
+                                    tmp_path / "no-calls.json", tool.kept_discussion(doc))
     assert "My reading of the numbers." in text
     assert "old tables" not in text and "old tail" not in text
 

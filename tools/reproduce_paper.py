@@ -227,25 +227,35 @@ class Scale:
 
         Fleet, stations and daily trips are multiplied by ``fraction`` together; the demand is
         Manhattan-only, so that SUMO (whose network is the island) and teleport serve the same
-        requests.
+        requests. Adaptive d's window (arrivals per adjustment) is scaled too, so that it spans
+        the same time as the paper's: unscaled, a 1/10-scale window of four hours would hold
+        two adjustments at most.
         """
         paper = tomllib.loads(scenario.read_text())
-        return {"start": self.start, "duration_h": self.hours,
-                "fleet.size": max(1, round(paper["fleet"]["size"] * self.fraction)),
-                "chargers.count": max(1, round(paper["chargers"]["count"] * self.fraction)),
-                "demand.trips_per_day": round(paper["demand"]["trips_per_day"] * self.fraction, 1),
-                "demand.manhattan_only": True, "output.plots": False}
+        settings = {"start": self.start, "duration_h": self.hours,
+                    "fleet.size": max(1, round(paper["fleet"]["size"] * self.fraction)),
+                    "chargers.count": max(1, round(paper["chargers"]["count"] * self.fraction)),
+                    "demand.trips_per_day": round(paper["demand"]["trips_per_day"]
+                                                  * self.fraction, 1),
+                    "demand.manhattan_only": True, "output.plots": False}
+        if paper["matching"]["policy"] == "adaptive_d":
+            from evsumo.scenario.model import MatchingSection
+
+            window = paper["matching"].get("adaptive_window", MatchingSection.adaptive_window)
+            settings["matching.adaptive_window"] = max(1, round(window * self.fraction))
+        return settings
 
 
 def column_settings(column: str, net: str) -> dict:
     """The travel model and dispatch ETAs of ``column``.
 
-    ``estimate`` leaves ``matching.eta`` unset: the estimate is its default, and runs made before
-    the key existed stay finished for ``evsumo batch`` (their overrides are unchanged).
+    Both SUMO columns pin ``sumo.routing = "current"`` (drives routed on SUMO's current edge
+    times), so that they differ in dispatch only, whatever the default routing becomes.
     """
     if column == "teleport":
         return {"travel.model": "teleport"}
-    sumo = {"travel.model": "sumo", "sumo.net": net, "sumo.mode": "meso"}
+    sumo = {"travel.model": "sumo", "sumo.net": net, "sumo.mode": "meso",
+            "sumo.routing": "current"}
     if column == "network":
         sumo |= {"matching.eta": "network", "charging.eta": "network"}
     return sumo
@@ -292,9 +302,48 @@ def run_plan(out: Path, columns: list[str], names: list[str], seeds: int, scale:
     # seed 1 of every scenario first: a run stopped early still has a full table of one seed
     runs.sort(key=lambda run: run.seed or 0)
     print(f"{len(runs)} run(s) in the plan", file=sys.stderr, flush=True)
-    outcomes = run_batch(runs, out / "runs", jobs=jobs,
-                         progress=lambda line: print(line, file=sys.stderr, flush=True))
+    loads = [os.getloadavg()[0]]
+    started = time.time()
+
+    def progress(line: str) -> None:
+        if "done earlier" not in line:
+            loads.append(os.getloadavg()[0])
+        print(line, file=sys.stderr, flush=True)
+
+    outcomes = run_batch(runs, out / "runs", jobs=jobs, progress=progress)
     write_summary(out / "runs", runs, outcomes)
+    record_call(out / CALLS, {
+        "started": started, "finished": time.time(), "jobs": jobs, "cpus": os.cpu_count(),
+        "columns": columns, "runs": len(runs), "ran": sum(not o.reused for o in outcomes),
+        "failed": sum(o.status != "ok" for o in outcomes),
+        "load_min": min(loads), "load_max": max(loads), "load_mean": float(np.mean(loads))})
+
+
+#: The record of every call that ran runs: when, with how many jobs, under what load.
+CALLS = "calls.json"
+
+
+def record_call(path: Path, call: dict) -> None:
+    """Append one call's record to ``path`` (a JSON list)."""
+    earlier = json.loads(path.read_text()) if path.exists() else []
+    path.write_text(json.dumps([*earlier, call], indent=2) + "\n")
+
+
+def call_lines(path: Path) -> list[str]:
+    """One line per recorded call that ran at least one run (``record_call``)."""
+    calls = [c for c in (json.loads(path.read_text()) if path.exists() else []) if c["ran"]]
+    if not calls:
+        return ["- **Calls**: none recorded (runs made before the tool recorded its calls)."]
+    lines = []
+    for c in calls:
+        day = time.strftime("%Y-%m-%d", time.gmtime(c["started"]))
+        hours = "–".join(time.strftime("%H:%M", time.gmtime(c[k])) for k in ("started", "finished"))
+        failed = f", {c['failed']} failed" if c["failed"] else ""
+        lines.append(f"- **Call** {day} {hours} UTC: {c['ran']} of {c['runs']} runs made "
+                     f"({', '.join(c['columns'])}{failed}), `--jobs {c['jobs']}` on "
+                     f"{c['cpus']} CPUs; load average (1 min) {c['load_min']:.1f}–"
+                     f"{c['load_max']:.1f}, mean {c['load_mean']:.1f}, sampled as runs ended.")
+    return lines
 
 
 def _flat(table: dict, prefix: str = "") -> dict:
@@ -315,9 +364,9 @@ def read_run(folder: Path) -> dict | None:
     if kpis is None or not (folder / "done").exists():
         return None
     scenario = _flat(tomllib.loads((folder / "scenario.toml").read_text()))
-    wall = json.loads((folder / "done").read_text()).get("wall_s", kpis.get("wall_s"))
-    return {"kpis": kpis, "scenario": scenario, "wall_s": wall,
-            "finished": (folder / "done").stat().st_mtime}
+    marker = json.loads((folder / "done").read_text())
+    return {"kpis": kpis, "scenario": scenario, "wall_s": marker.get("wall_s", kpis.get("wall_s")),
+            "cpu_s": marker.get("cpu_s"), "finished": (folder / "done").stat().st_mtime}
 
 
 def collect_congestion(runs_dir: Path, seeds: int) -> dict[tuple[str, str], list[dict]]:
@@ -408,12 +457,15 @@ def scale_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
             travel = (f"teleport, Haversine × {first.get('travel.correction_factor')} at "
                       f"{first.get('travel.speed_mph')} mph")
         walls = np.array([float(r["wall_s"]) for r in runs])
+        cpus = np.array([float(r["cpu_s"]) for r in runs if r.get("cpu_s") is not None])
+        cpu = (f"{cpus.mean():.0f} s CPU (min {cpus.min():.0f}, max {cpus.max():.0f})"
+               if cpus.size else "CPU not recorded")
         requests = np.mean([float(r["kpis"].get("requests_in_demand", np.nan)) for r in runs])
         dropped = np.mean([float(r["kpis"].get("trips_dropped_off_network") or 0) for r in runs])
         ended = [time.strftime("%Y-%m-%d %H:%M", time.gmtime(r["finished"])) for r in runs]
         lines.append(f"- **{heading}**: {travel}. {len(runs)} runs, finished {min(ended)} to "
-                     f"{max(ended)} UTC, {walls.mean():.0f} s wall per run on average (two at a "
-                     f"time, under the load of the day); {requests:,.0f} requests "
+                     f"{max(ended)} UTC; per run on average {walls.mean():.0f} s wall and "
+                     f"{cpu} of the worker process (SUMO included); {requests:,.0f} requests "
                      f"per run, {dropped:.1f} of them dropped off the network by the snap "
                      "(counted as not served: the service level is over every request).")
     runs = [r for rs in kpis.values() for r in rs]
@@ -507,8 +559,9 @@ def kept_discussion(doc: Path) -> list[str]:
 
 
 def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_cost: Path,
-                        discussion: list[str]) -> str:
-    """The whole of docs/congestion-results.md from the collected runs."""
+                        calls: Path, discussion: list[str]) -> str:
+    """The whole of docs/congestion-results.md from the collected runs, the recorded
+    ``--eta-cost`` measurements and calls."""
     lines = [
         "# The paper's tables under congestion",
         "",
@@ -522,7 +575,7 @@ def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_c
         "`charging.eta = \"network\"`). Regenerate it with",
         "",
         "```",
-        f"python tools/reproduce_paper.py --net {net} --seeds 3 --jobs 2   # with EVSUMO_DATA set",
+        f"python tools/reproduce_paper.py --net {net} --seeds 3 --jobs 1   # with EVSUMO_DATA set",
         f"python tools/reproduce_paper.py --net {net} --collect             # only this document",
         "```",
         "",
@@ -534,6 +587,7 @@ def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_c
         "## The runs",
         "",
         *scale_lines(kpis),
+        *call_lines(calls),
         "",
         "## Tables 3 and 4",
         "",
@@ -614,7 +668,7 @@ def congestion_main(args: argparse.Namespace) -> int:
     elif not args.collect:
         run_plan(args.out, args.columns, names, args.seeds, scale, args.net, args.jobs)
     kpis = collect_congestion(args.out / "runs", args.seeds)
-    text = congestion_markdown(kpis, args.net, args.out / "eta_cost.json",
+    text = congestion_markdown(kpis, args.net, args.out / "eta_cost.json", args.out / CALLS,
                                kept_discussion(args.doc))
     args.doc.write_text(text)
     print(f"wrote {args.doc} from {sum(map(len, kpis.values()))} run(s)", file=sys.stderr)

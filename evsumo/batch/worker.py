@@ -83,7 +83,7 @@ def execute(spec: RunSpec, run_dir: Path) -> RunOutcome:
     from evsumo.engine.run import run_scenario
     from evsumo.scenario import load_scenario
 
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     make_dir(run_dir)
     for stale in (DONE, ERROR):
         (run_dir / stale).unlink(missing_ok=True)
@@ -99,8 +99,11 @@ def execute(spec: RunSpec, run_dir: Path) -> RunOutcome:
         return RunOutcome(spec.name, "failed", time.perf_counter() - started, error=_failure(exc),
                           seed=seed)
     wall = time.perf_counter() - started
+    # CPU seconds of this process (SUMO runs in it through libsumo): the cost under load
+    cpu = time.process_time() - cpu_started
     write_text(run_dir / DONE, json.dumps({"spec": spec.fingerprint(), "inputs": inputs,
-                                           "seed": seed, "wall_s": wall}, indent=2) + "\n")
+                                           "seed": seed, "wall_s": wall, "cpu_s": cpu},
+                                          indent=2) + "\n")
     return RunOutcome(spec.name, "ok", wall, result.kpis, seed=seed)
 
 

@@ -152,6 +152,13 @@ def test_plan_validates_and_scales_the_paper(tmp_path):
             assert scenario.demand.manhattan_only and scenario.duration_h == 4.0
             assert scenario.travel.model == ("teleport" if column == "teleport" else "sumo")
             assert scenario.preset == "paper"
+            # both SUMO columns route on current edge times, whatever the default becomes
+            assert column == "teleport" or scenario.sumo.routing == "current"
+        spec = by_name[f"table3_5_adaptive_d-{column}-seed=1"]
+        adaptive = load_scenario(spec.scenario, spec.overrides)
+        assert adaptive.matching.adaptive_window == 100  # the paper's 1000 arrivals × 0.1
+        assert "matching.adaptive_window" not in " ".join(
+            by_name[f"table3_4_power_of_10-{column}-seed=1"].overrides)
     network = tool.write_plan(tmp_path, "network", names[:1], 3, scale, "manhattan")
     if "matching.eta" in {key for key, _, _ in fields_table()}:
         spec = plan_batch(network)[0]
@@ -159,3 +166,31 @@ def test_plan_validates_and_scales_the_paper(tmp_path):
     else:  # before network ETAs exist the column's plan is refused, naming the key
         with pytest.raises(EvsumoError, match="matching.eta"):
             plan_batch(network)
+
+
+def test_run_plan_records_the_call_and_each_runs_cpu(data_dir, tmp_path):
+    """A real (tiny) teleport column through ``evsumo batch``: the call's record and each
+    run's CPU seconds reach the document."""
+    scale = tool.Scale(fraction=0.01, hours=0.25)
+    tool.run_plan(tmp_path, ["teleport"], ["table4_2_closest"], 2, scale, "manhattan", jobs=1)
+    calls = json.loads((tmp_path / tool.CALLS).read_text())
+    assert [(c["jobs"], c["runs"], c["ran"], c["failed"]) for c in calls] == [(1, 2, 2, 0)]
+    tool.run_plan(tmp_path, ["teleport"], ["table4_2_closest"], 2, scale, "manhattan", jobs=1)
+    calls = json.loads((tmp_path / tool.CALLS).read_text())
+    assert [c["ran"] for c in calls] == [2, 0]  # resumed: nothing to run the second time
+    kpis = tool.collect_congestion(tmp_path / "runs", seeds=2)
+    runs = kpis["teleport", "table4_2_closest"]
+    assert len(runs) == 2 and all(r["cpu_s"] > 0 for r in runs)
+    text = tool.congestion_markdown(kpis, "manhattan", tmp_path / "absent.json",
+                                    tmp_path / tool.CALLS, tool.kept_discussion(tmp_path / "x"))
+    assert "s CPU (min" in text
+    assert len([line for line in text.splitlines() if line.startswith("- **Call**")]) == 1
+    assert "2 of 2 runs made (teleport), `--jobs 1`" in text
+
+
+def test_runs_without_a_call_record_say_so(runs_dir, tmp_path):
+    text = tool.congestion_markdown(tool.collect_congestion(runs_dir, seeds=3), "manhattan",
+                                    tmp_path / "absent.json", tmp_path / "no-calls.json",
+                                    tool.kept_discussion(tmp_path / "absent.md"))
+    assert "- **Calls**: none recorded" in text
+    assert "CPU not recorded" in text  # the fabricated done markers have no cpu_s

@@ -28,7 +28,8 @@ PICKUPS = {  # (column, scenario) -> pickup minutes of seeds 1..3
 }
 
 
-def fabricated_run(folder, column, scenario, pickup, seed, duration_h=4.0, partial=False):
+def fabricated_run(folder, column, scenario, pickup, seed, duration_h=4.0, partial=False,
+                   extra=None, cpu_s=None):
     folder.mkdir(parents=True)
     kpis = {"partial": partial, "avg_pickup_time_min": pickup, "service_level": 90.0 + seed,
             "workload_served": 88.0, "requests_in_demand": 2000 + seed,
@@ -36,8 +37,9 @@ def fabricated_run(folder, column, scenario, pickup, seed, duration_h=4.0, parti
             "avg_time_to_charger_min": None if column == "teleport"
             else 7.0 + seed, "traffic_profile": "" if column == "teleport"
             else "/somewhere/evsumo/networks/manhattan/traffic.toml (per local hour)"}
-    (folder / "kpis.json").write_text(json.dumps(kpis))
-    (folder / "done").write_text(json.dumps({"wall_s": 10.0 * seed}))
+    (folder / "kpis.json").write_text(json.dumps(kpis | (extra or {})))
+    marker = {"wall_s": 10.0 * seed} | ({} if cpu_s is None else {"cpu_s": cpu_s})
+    (folder / "done").write_text(json.dumps(marker))
     travel = ({"model": "teleport", "correction_factor": 1.38, "speed_mph": 11.21}
               if column == "teleport" else {"model": "sumo"})
     scenario_toml = {"name": scenario, "start": "2024-05-01 16:00:00", "duration_h": duration_h,
@@ -194,3 +196,24 @@ def test_runs_without_a_call_record_say_so(runs_dir, tmp_path):
                                     tool.kept_discussion(tmp_path / "absent.md"))
     assert "- **Calls**: none recorded" in text
     assert "CPU not recorded" in text  # the fabricated done markers have no cpu_s
+
+
+def test_detail_tables_and_paired_cpu(tmp_path):
+    runs = tmp_path / "runs"
+    name = "table4_2_closest"
+    for seed, (estimate_cpu, network_cpu) in enumerate([(40.0, 50.0), (40.0, 70.0)], 1):
+        fabricated_run(runs / f"{name}-estimate-seed={seed}", "estimate", name, 5.0, seed,
+                       cpu_s=estimate_cpu, extra={"energy_charged_kwh": 100.0 * seed})
+        fabricated_run(runs / f"{name}-network-seed={seed}", "network", name, 4.0, seed,
+                       cpu_s=network_cpu, extra={"eta_match_requests": 200,
+                                                 "eta_match_first_changed": 40 + 20 * seed})
+    kpis = tool.collect_congestion(runs, seeds=3)
+    details = "\n".join(tool.detail_tables(kpis))
+    changed = details.split("**network ETA changed the first car")[1]
+    # 30% and 40% of 200 re-ranked requests; no re-ranking under estimate dispatch
+    assert row(changed, "4 | closest")[2:] == ["not run", "n/a", "35.00 ± 7.07"]
+    energy = details.split("**energy charged, kWh**")[1]
+    assert row(energy, "4 | closest")[2:] == ["not run", "150.00 ± 70.71", "n/a"]
+    assert tool.paired_cpu_lines(kpis)[0].startswith(
+        "From the batch: CPU seconds of network over estimate dispatch, run by run (same "
+        "scenario and seed, 2 pairs): median 1.50×, range 1.25–1.75×")

@@ -374,15 +374,34 @@ def collect_congestion(runs_dir: Path, seeds: int) -> dict[tuple[str, str], list
     found = {}
     for column in COLUMNS:
         for name in PAPER:
-            runs = [r for s in range(1, seeds + 1)
+            runs = [r | {"seed": s} for s in range(1, seeds + 1)
                     if (r := read_run(runs_dir / f"{group_name(name, column)}-seed={s}"))]
             if runs:
                 found[column, name] = runs
     return found
 
 
+def _share_changed(kpis: dict) -> float | None:
+    """Per cent of the re-ranked requests whose first car by network time is not the
+    estimate's nearest."""
+    requests = kpis.get("eta_match_requests")
+    return 100.0 * kpis.get("eta_match_first_changed", 0) / requests if requests else None
+
+
+#: KPIs that explain the tables: (key, label); a key of DERIVED is computed from the KPIs.
+DETAILS = [
+    ("avg_pickup_estimate_min", "pickup the dispatch expected, min (mean over served trips)"),
+    ("p90_pickup_time_min", "p90 pickup min"),
+    ("eta_changed_pct", "network ETA changed the first car, % of re-ranked requests"),
+    ("drives_to_charger_started_per_car_per_hour", "drives to a charger started per car-hour"),
+    ("energy_charged_kwh", "energy charged, kWh"),
+]
+DERIVED = {"eta_changed_pct": _share_changed}
+
+
 def _values(runs: list[dict], key: str) -> np.ndarray:
-    return np.array([float(r["kpis"][key]) for r in runs if r["kpis"].get(key) is not None])
+    values = [DERIVED[key](r["kpis"]) if key in DERIVED else r["kpis"].get(key) for r in runs]
+    return np.array([float(v) for v in values if v is not None])
 
 
 def _mean_std(runs: list[dict], key: str) -> str:
@@ -458,14 +477,16 @@ def scale_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
                       f"{first.get('travel.speed_mph')} mph")
         walls = np.array([float(r["wall_s"]) for r in runs])
         cpus = np.array([float(r["cpu_s"]) for r in runs if r.get("cpu_s") is not None])
-        cpu = (f"{cpus.mean():.0f} s CPU (min {cpus.min():.0f}, max {cpus.max():.0f})"
+        cpu = (f"{cpus.mean():.1f} s CPU (min {cpus.min():.1f}, max {cpus.max():.1f})"
                if cpus.size else "CPU not recorded")
+        process = "the worker process" + (", SUMO included" if first.get("travel.model") == "sumo"
+                                          else "")
         requests = np.mean([float(r["kpis"].get("requests_in_demand", np.nan)) for r in runs])
         dropped = np.mean([float(r["kpis"].get("trips_dropped_off_network") or 0) for r in runs])
         ended = [time.strftime("%Y-%m-%d %H:%M", time.gmtime(r["finished"])) for r in runs]
         lines.append(f"- **{heading}**: {travel}. {len(runs)} runs, finished {min(ended)} to "
-                     f"{max(ended)} UTC; per run on average {walls.mean():.0f} s wall and "
-                     f"{cpu} of the worker process (SUMO included); {requests:,.0f} requests "
+                     f"{max(ended)} UTC; per run on average {walls.mean():.1f} s wall and "
+                     f"{cpu} of {process}; {requests:,.0f} requests "
                      f"per run, {dropped:.1f} of them dropped off the network by the snap "
                      "(counted as not served: the service level is over every request).")
     runs = [r for rs in kpis.values() for r in rs]
@@ -505,6 +526,19 @@ def congestion_tables(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
     return lines
 
 
+def detail_tables(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
+    """Per KPI of DETAILS: a Markdown table of the twelve scenarios in every column."""
+    lines = []
+    heads = ["table", "policy", *COLUMNS.values()]
+    for key, label in DETAILS:
+        lines += [f"**{label}**", "", "| " + " | ".join(heads) + " |", "|---" * len(heads) + "|"]
+        for name, (table, policy, _) in PAPER.items():
+            cells = [table, policy, *(_mean_std(kpis.get((c, name), []), key) for c in COLUMNS)]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
 def conclusion_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
     """The paper's conclusions, each as the difference A − B per column."""
     heads = ["paper's conclusion", "metric", "paper A − B", *COLUMNS.values()]
@@ -519,6 +553,24 @@ def conclusion_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
                            _values(kpis.get((c, b), []), key), paper) for c in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
+
+
+def paired_cpu_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
+    """CPU seconds of network over estimate dispatch, run by run (same scenario and seed)."""
+    ratios = []
+    for (column, name), runs in kpis.items():
+        if column != "network":
+            continue
+        estimate = {r["seed"]: r["cpu_s"] for r in kpis.get(("estimate", name), [])}
+        ratios += [r["cpu_s"] / estimate[r["seed"]] for r in runs
+                   if r.get("cpu_s") and estimate.get(r["seed"])]
+    if not ratios:
+        return ["From the batch: no pair of runs with their CPU seconds recorded.", ""]
+    q = np.percentile(ratios, [0, 50, 100])
+    return [f"From the batch: CPU seconds of network over estimate dispatch, run by run (same "
+            f"scenario and seed, {len(ratios)} pairs): median {q[1]:.2f}×, range "
+            f"{q[0]:.2f}–{q[2]:.2f}× (CPU seconds of the worker process, SUMO included: less "
+            "sensitive to the other sessions' load than wall seconds).", ""]
 
 
 def eta_cost_lines(path: Path) -> list[str]:
@@ -597,6 +649,12 @@ def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_c
         "KPI is undefined in those runs (no drive to a charger arrived).",
         "",
         *congestion_tables(kpis),
+        "## What the dispatch expected, and charging at the peak",
+        "",
+        "KPIs that explain the tables, mean ± std over the seeds as above. *n/a*: undefined in "
+        "those runs (no network ETA in a column dispatching on the estimate; no charge).",
+        "",
+        *detail_tables(kpis),
         "## The paper's conclusions, column by column",
         "",
         "Difference of the means A − B in each column. *holds*: the seeds tell A and B apart "
@@ -605,8 +663,9 @@ def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_c
         "",
         *conclusion_lines(kpis),
         "",
-        "## Network ETAs against the estimate, one run each",
+        "## The cost of network ETAs",
         "",
+        *paired_cpu_lines(kpis),
         *eta_cost_lines(eta_cost),
         "",
         "## Discussion",

@@ -188,6 +188,38 @@ def test_run_plan_records_the_call_and_each_runs_cpu(data_dir, tmp_path):
     assert "s CPU (min" in text
     assert len([line for line in text.splitlines() if line.startswith("- **Call**")]) == 1
     assert "2 of 2 runs made (teleport), `--jobs 1`" in text
+    # a quarter hour from 16:00 is not the whole peak: the peak's own service and pickups too
+    assert all({"peak_service_level", "peak_at_charger_pct"} <= set(r["kpis"]) for r in runs)
+    assert "**16–20 h requests: service % (of those on the network)**" in text
+
+
+def test_peak_kpis_count_only_the_evening_peak(tmp_path):
+    from datetime import datetime
+
+    import pandas as pd
+
+    from evsumo.domain.states import TripState
+
+    hours = np.array([0.5, 1.5, 2.0, 4.9, 5.5, 25.5])   # from 15:00: 15:30 ... next day 16:30
+    served, lost = int(TripState.COMPLETED), int(TripState.RENEGED)
+    pd.DataFrame({"request_time_s": hours * 3600.0,
+                  "state": [served, served, lost, served, served, lost],
+                  "pickup_s": [60.0, 120.0, np.nan, 240.0, 600.0, np.nan]}
+                 ).to_parquet(tmp_path / "trips.parquet")
+    minutes = np.arange(0, 27 * 60) * 60.0
+    at_charger = np.where((minutes >= 3600.0) & (minutes < 5 * 3600.0), 3, 1)
+    pd.DataFrame({"time_s": minutes, "driving_to_charger": at_charger,
+                  "waiting_for_charger": 0, "charging": 1,
+                  "avg_soc": np.linspace(0.9, 0.5, minutes.size)}
+                 ).to_parquet(tmp_path / "timeseries.parquet")
+    peak = tool.peak_kpis(tmp_path, datetime(2024, 5, 1, 15), fleet=10)
+    # in the peak: 16:30 served (2 min), 17:00 lost, 19:54 served (4 min), next day 16:30 lost
+    assert peak["peak_service_level"] == pytest.approx(50.0)
+    assert peak["peak_pickup_time_min"] == pytest.approx(3.0)
+    # 4 of 10 cars in the first peak's 240 minutes, 2 in the 120 of the second (the series
+    # ends at 18:00)
+    assert peak["peak_at_charger_pct"] == pytest.approx(100.0 * (4 * 240 + 2 * 120) / 360 / 10)
+    assert peak["peak_start_soc"] == pytest.approx(np.linspace(0.9, 0.5, minutes.size)[60])
 
 
 def test_runs_without_a_call_record_say_so(runs_dir, tmp_path):

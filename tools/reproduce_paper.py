@@ -365,8 +365,44 @@ def read_run(folder: Path) -> dict | None:
         return None
     scenario = _flat(tomllib.loads((folder / "scenario.toml").read_text()))
     marker = json.loads((folder / "done").read_text())
-    return {"kpis": kpis, "scenario": scenario, "wall_s": marker.get("wall_s", kpis.get("wall_s")),
-            "cpu_s": marker.get("cpu_s"), "finished": (folder / "done").stat().st_mtime}
+    start = scenario["start"]
+    peak = peak_kpis(folder, start if isinstance(start, datetime)
+                     else datetime.fromisoformat(str(start)), int(scenario["fleet.size"]))
+    return {"kpis": kpis | peak, "scenario": scenario,
+            "wall_s": marker.get("wall_s", kpis.get("wall_s")), "cpu_s": marker.get("cpu_s"),
+            "finished": (folder / "done").stat().st_mtime}
+
+
+#: The evening peak (local hours, end exclusive) of the peak KPIs.
+PEAK_HOURS = (16, 20)
+
+
+def peak_kpis(folder: Path, start: datetime, fleet: int) -> dict:
+    """KPIs of the evening peak of every simulated day, from a run's trips and time series:
+    service and mean pickup of the requests made in it, the share of the fleet driving to,
+    queued at or plugged in at a charger, and the fleet's mean SoC when the first peak starts.
+    Empty if the run folder has no such tables."""
+    from evsumo.compare.tables import hour_of_day
+    from evsumo.domain.states import TripState
+
+    trips_file, series_file = folder / "trips.parquet", folder / "timeseries.parquet"
+    if not (trips_file.exists() and series_file.exists()):
+        return {}
+    low, high = PEAK_HOURS
+    trips = pd.read_parquet(trips_file, columns=["request_time_s", "state", "pickup_s"])
+    hour = hour_of_day(start, trips["request_time_s"].to_numpy())
+    trips = trips[(hour >= low) & (hour < high)]
+    series = pd.read_parquet(series_file)
+    hour = hour_of_day(start, series["time_s"].to_numpy())
+    series = series[(hour >= low) & (hour < high)]
+    if trips.empty or series.empty:
+        return {}
+    served = trips["state"].to_numpy() == TripState.COMPLETED
+    charging = series[["driving_to_charger", "waiting_for_charger", "charging"]].sum(axis=1)
+    return {"peak_service_level": 100.0 * served.mean(),
+            "peak_pickup_time_min": float(trips["pickup_s"][served].mean() / 60.0),
+            "peak_at_charger_pct": 100.0 * float(charging.mean()) / fleet,
+            "peak_start_soc": float(series["avg_soc"].iloc[0])}
 
 
 def collect_congestion(runs_dir: Path, seeds: int) -> dict[tuple[str, str], list[dict]]:
@@ -395,6 +431,14 @@ DETAILS = [
     ("eta_changed_pct", "network ETA changed the first car, % of re-ranked requests"),
     ("drives_to_charger_started_per_car_per_hour", "drives to a charger started per car-hour"),
     ("energy_charged_kwh", "energy charged, kWh"),
+    ("peak_at_charger_pct", "16–20 h: share of the fleet driving to, queued at or plugged in at "
+                            "a charger, % (mean over the minutes)"),
+    ("peak_start_soc", "fleet mean SoC when the first 16–20 h peak starts"),
+]
+#: DETAILS of runs whose window is more than the peak: the peak's own service and pickups.
+PEAK_DETAILS = [
+    ("peak_service_level", "16–20 h requests: service % (of those on the network)"),
+    ("peak_pickup_time_min", "16–20 h requests: pickup min"),
 ]
 DERIVED = {"eta_changed_pct": _share_changed}
 
@@ -530,7 +574,10 @@ def detail_tables(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
     """Per KPI of DETAILS: a Markdown table of the twelve scenarios in every column."""
     lines = []
     heads = ["table", "policy", *COLUMNS.values()]
-    for key, label in DETAILS:
+    windows = {(str(r["scenario"]["start"])[11:16], float(r["scenario"]["duration_h"]))
+               for runs in kpis.values() for r in runs}
+    peak = (f"{PEAK_HOURS[0]:02d}:00", float(PEAK_HOURS[1] - PEAK_HOURS[0]))
+    for key, label in DETAILS + (PEAK_DETAILS if windows - {peak} else []):
         lines += [f"**{label}**", "", "| " + " | ".join(heads) + " |", "|---" * len(heads) + "|"]
         for name, (table, policy, _) in PAPER.items():
             cells = [table, policy, *(_mean_std(kpis.get((c, name), []), key) for c in COLUMNS)]

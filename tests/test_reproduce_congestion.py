@@ -249,3 +249,22 @@ def test_detail_tables_and_paired_cpu(tmp_path):
     assert tool.paired_cpu_lines(kpis)[0].startswith(
         "From the batch: CPU seconds of network over estimate dispatch, run by run (same "
         "scenario and seed, 2 pairs): median 1.50×, range 1.25–1.75×")
+
+
+def test_the_documents_commands_repeat_the_calls_options(monkeypatch):
+    calls = []
+    monkeypatch.setattr(tool, "congestion_main", lambda args: calls.append(args) or 0)
+
+    def options(*argv):
+        tool.main(["--net", "manhattan", *argv])
+        return tool.call_options(calls[-1])
+
+    assert options() == ""
+    assert options("--seeds", "2", "--jobs", "1") == ""
+    assert options("--only", "table3_4_power_of_10", "table3_6_power_of_10_night",
+                   "--columns", "teleport", "estimate", "--start", "2024-05-01T00:00:00",
+                   "--hours", "20", "--out", "runs/congestion-night",
+                   "--doc", "docs/congestion-night.md") == (
+        " --start 2024-05-01T00:00:00 --hours 20 --only table3_4_power_of_10 "
+        "table3_6_power_of_10_night --columns teleport estimate --out runs/congestion-night "
+        "--doc docs/congestion-night.md")

@@ -658,28 +658,32 @@ def kept_discussion(doc: Path) -> list[str]:
 
 
 def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_cost: Path,
-                        calls: Path, discussion: list[str]) -> str:
+                        calls: Path, discussion: list[str], out: str = "runs/congestion",
+                        options: str = "") -> str:
     """The whole of docs/congestion-results.md from the collected runs, the recorded
-    ``--eta-cost`` measurements and calls."""
+    ``--eta-cost`` measurements and calls; ``out`` (relative to the project) and ``options``
+    (the call's options other than --net, --seeds, --jobs, --collect) go into its commands."""
     lines = [
         "# The paper's tables under congestion",
         "",
         "<!-- Written by tools/reproduce_paper.py --net from run folders: edit the tool, or the "
         "discussion block, not the tables. -->",
         "",
-        "Tables 3 and 4 of the paper (Zhang & Varma) beside the same twelve scenarios "
-        "(`scenarios/paper/`, paper mode) run by evsumo at a reduced scale in three columns: "
+        "Tables 3 and 4 of the paper (Zhang & Varma) beside its scenarios "
+        "(`scenarios/paper/`, paper mode) run by evsumo at a reduced scale, in up to three "
+        "columns: "
         "teleport (the paper's travel model), SUMO meso with dispatch on the teleport estimate, "
         "and SUMO meso with dispatch on network travel times (`matching.eta = \"network\"`, "
         "`charging.eta = \"network\"`). Regenerate it with",
         "",
         "```",
-        f"python tools/reproduce_paper.py --net {net} --seeds 3 --jobs 1   # with EVSUMO_DATA set",
-        f"python tools/reproduce_paper.py --net {net} --collect             # only this document",
+        f"python tools/reproduce_paper.py --net {net}{options} --seeds 3 --jobs 1"
+        "   # with EVSUMO_DATA set",
+        f"python tools/reproduce_paper.py --net {net}{options} --collect   # only this document",
         "```",
         "",
-        "The runs are an `evsumo batch` plan (`runs/congestion/plan/`, one grid file per column "
-        "and scenario) run into `runs/congestion/runs/`; finished runs are reused and an "
+        f"The runs are an `evsumo batch` plan (`{out}/plan/`, one grid file per column "
+        f"and scenario) run into `{out}/runs/`; finished runs are reused and an "
         "interrupted call resumes. Everything below the runs' description is computed from "
         "those run folders, except the discussion at the end, which is hand-written.",
         "",
@@ -764,6 +768,31 @@ def measure_eta_cost(out: Path, name: str, scale: Scale, net: str, seed: int = 1
     path.write_text(json.dumps([*kept, record], indent=2) + "\n")
 
 
+def _in_project(path: Path) -> str:
+    """``path`` relative to the project if it is inside it, else as given."""
+    try:
+        return path.resolve().relative_to(ROOT).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def call_options(args: argparse.Namespace) -> str:
+    """The options of a ``--net`` call that choose its runs and document, where not defaults."""
+    defaults = {"start": "2024-05-01T16:00:00", "hours": 4.0, "scale": 0.1}
+    options = [f"--{key} {getattr(args, key):g}" if isinstance(value, float)
+               else f"--{key} {getattr(args, key)}"
+               for key, value in defaults.items() if getattr(args, key) != value]
+    if args.only:
+        options.append("--only " + " ".join(args.only))
+    if sorted(args.columns) != sorted(COLUMNS):
+        options.append("--columns " + " ".join(args.columns))
+    if _in_project(args.out) != "runs/congestion":
+        options.append(f"--out {_in_project(args.out)}")
+    if args.doc.resolve() != DOC:
+        options.append(f"--doc {_in_project(args.doc)}")
+    return "".join(f" {o}" for o in options)
+
+
 def congestion_main(args: argparse.Namespace) -> int:
     """``--net``: run the plan (unless ``--collect``), then write the document."""
     scale = Scale(args.scale, datetime.fromisoformat(args.start), args.hours)
@@ -775,7 +804,8 @@ def congestion_main(args: argparse.Namespace) -> int:
         run_plan(args.out, args.columns, names, args.seeds, scale, args.net, args.jobs)
     kpis = collect_congestion(args.out / "runs", args.seeds)
     text = congestion_markdown(kpis, args.net, args.out / "eta_cost.json", args.out / CALLS,
-                               kept_discussion(args.doc))
+                               kept_discussion(args.doc), _in_project(args.out),
+                               call_options(args))
     args.doc.write_text(text)
     print(f"wrote {args.doc} from {sum(map(len, kpis.values()))} run(s)", file=sys.stderr)
     return 0

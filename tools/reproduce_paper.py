@@ -46,6 +46,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from itertools import combinations
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -294,7 +295,8 @@ def run_plan(out: Path, columns: list[str], names: list[str], seeds: int, scale:
     runs = []
     for column in columns:
         try:
-            runs += plan_batch(write_plan(out, column, names, seeds, scale, net))
+            files: list[str | Path] = [*write_plan(out, column, names, seeds, scale, net)]
+            runs += plan_batch(files)
         except EvsumoError as exc:
             print(f"column {column}: not run: {exc}", file=sys.stderr, flush=True)
     if not runs:
@@ -348,7 +350,7 @@ def call_lines(path: Path) -> list[str]:
 
 def _flat(table: dict, prefix: str = "") -> dict:
     """A nested TOML table as ``{"a.b": value}``."""
-    flat = {}
+    flat: dict[str, object] = {}
     for key, value in table.items():
         if isinstance(value, dict):
             flat |= _flat(value, f"{prefix}{key}.")
@@ -732,7 +734,7 @@ def measure_eta_cost(out: Path, name: str, scale: Scale, net: str, seed: int = 1
     CPU and wall seconds to ``out/eta_cost.json``."""
     base = SCENARIOS / f"{name}.toml"
     settings = scale.settings(base) | {"output.plots": False}
-    record = {"scenario": name, "seed": seed,
+    record: dict[str, Any] = {"scenario": name, "seed": seed,
               "settings": ", ".join(f"{k} = {v}" for k, v in settings.items()
                                     if k != "output.plots"),
               "command": f"python tools/reproduce_paper.py --net {net} --eta-cost {name}",

@@ -268,3 +268,24 @@ def test_the_documents_commands_repeat_the_calls_options(monkeypatch):
         " --start 2024-05-01T00:00:00 --hours 20 --only table3_4_power_of_10 "
         "table3_6_power_of_10_night --columns teleport estimate --out runs/congestion-night "
         "--doc docs/congestion-night.md")
+
+
+def test_network_against_estimate_is_paired_by_seed(tmp_path):
+    runs = tmp_path / "runs"
+    estimate = {"table4_2_closest": [5.0, 7.0, 9.0], "table4_5_power_of_5": [6.0, 8.0, 10.0],
+                "table3_6_power_of_10_night": [4.0, 4.5, 5.0],
+                "table3_7_power_of_10_night_no_interrupt": [4.0, 4.5, 5.0]}  # identical runs
+    lower = {"table4_2_closest": [0.5, 0.6, 0.4], "table4_5_power_of_5": [0.5, 0.3, 0.7],
+             "table3_6_power_of_10_night": [0.1, -0.2, 0.4],
+             "table3_7_power_of_10_night_no_interrupt": [0.1, -0.2, 0.4]}
+    for name, pickups in estimate.items():
+        for seed, (pickup, less) in enumerate(zip(pickups, lower[name], strict=True), 1):
+            fabricated_run(runs / f"{name}-estimate-seed={seed}", "estimate", name, pickup, seed)
+            fabricated_run(runs / f"{name}-network-seed={seed}", "network", name, pickup - less,
+                           seed)
+    text = "\n".join(tool.paired_lines(tool.collect_congestion(runs, seeds=3)))
+    # the seeds' spread (std 2 min) would hide a 0.5-min gain from an unpaired test
+    assert "| Table 4 | pickup min | 6 | -0.50 ± 0.14 | < 0.001 | 6 |" in text
+    # the two identical night scenarios count once: 3 pairs, not 6
+    assert "| Table 3 | pickup min | 3 | -0.10 ± 0.30 | 0.622 | 2 |" in text
+    assert "| both tables | pickup min | 9 | -0.37 ± 0.27 | 0.004 | 8 |" in text

@@ -588,6 +588,42 @@ def detail_tables(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
     return lines
 
 
+def paired_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
+    """Network − estimate dispatch run by run (same scenario and seed, so the same demand),
+    pooled per paper table and over both: mean ± std of the differences and a paired t-test.
+    A pair whose runs have the same seed and table KPIs as one already counted (two scenarios
+    whose runs do not differ) is counted once."""
+    def fingerprint(run: dict) -> tuple:
+        return tuple(run["kpis"].get(k) for k, _ in METRICS)
+
+    heads = ["pairs of", "metric", "pairs", "network − estimate, mean ± std", "p (paired t)",
+             "network lower in"]
+    lines = ["| " + " | ".join(heads) + " |", "|---" * len(heads) + "|"]
+    for key, metric in METRICS:
+        for tables, title in [("3", "Table 3"), ("4", "Table 4"), ("34", "both tables")]:
+            seen, diffs = set(), []
+            for name, (table, _, _) in PAPER.items():
+                if table not in tables:
+                    continue
+                estimate = {r["seed"]: r for r in kpis.get(("estimate", name), [])}
+                for r in kpis.get(("network", name), []):
+                    e = estimate.get(r["seed"])
+                    if e is None or None in (e["kpis"].get(key), r["kpis"].get(key)):
+                        continue
+                    same = (r["seed"], fingerprint(e), fingerprint(r))
+                    if same not in seen:
+                        seen.add(same)
+                        diffs.append(r["kpis"][key] - e["kpis"][key])
+            d = np.array(diffs, float)
+            if d.size < 2:
+                continue
+            test = stats.ttest_1samp(d, 0.0).pvalue if np.ptp(d) > 0 else float("nan")
+            shown = "< 0.001" if test < 0.001 else f"{test:.3f}"
+            lines.append(f"| {title} | {metric} | {d.size} | {d.mean():+.2f} ± "
+                         f"{d.std(ddof=1):.2f} | {shown} | {np.count_nonzero(d < 0)} |")
+    return lines
+
+
 def conclusion_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
     """The paper's conclusions, each as the difference A − B per column."""
     heads = ["paper's conclusion", "metric", "paper A − B", *COLUMNS.values()]
@@ -702,6 +738,15 @@ def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_c
         "KPI is undefined in those runs (no drive to a charger arrived).",
         "",
         *congestion_tables(kpis),
+        "## Network against estimate dispatch, run by run",
+        "",
+        "The two SUMO columns run the same scenarios with the same seeds, so the same requests: "
+        "their difference per run is free of the demand's seed-to-seed spread that the "
+        "tables' standard deviations carry. *network lower in*: pairs whose network value is "
+        "the lower one.",
+        "",
+        *paired_lines(kpis),
+        "",
         "## What the dispatch expected, and charging at the peak",
         "",
         "KPIs that explain the tables, mean ± std over the seeds as above. *n/a*: undefined in "

@@ -661,7 +661,7 @@ def paired_cpu_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
 def eta_cost_lines(path: Path) -> list[str]:
     """The network-vs-estimate measurements of ``--eta-cost`` (``eta_cost.json``), if made."""
     if not path.exists():
-        return ["Not measured yet (`--eta-cost SCENARIO` measures it)."]
+        return ["No separate back-to-back pair (`--eta-cost SCENARIO` makes one)."]
     lines = []
     for cost in json.loads(path.read_text()):
         lines += [f"`{cost['command']}`: {cost['scenario']}, seed {cost['seed']}, "

@@ -87,7 +87,9 @@ def test_document_from_run_folders(runs_dir, tmp_path):
     # teleport runs have no drive to a charger in the fabricated KPIs: undefined, not missing
     to_charger = text.split("**to charger min**")[1]
     assert row(to_charger, "power-of-10")[2:4] == ["n/a", "9.00 ± 1.00"]
-    assert "4 h from 2024-05-01 16:00:00, 210 EVs, 7 stations × 4 posts" in text
+    # the fabricated runs all have 7 stations, the Table 4 ones too
+    assert "4 h from 2024-05-01 16:00:00, 210 EVs, 7 (Table 3) / 7 (Table 4) stations × 4 posts" \
+        in text
     assert "traffic profile: networks/manhattan/traffic.toml (per local hour)." in text
     assert "2,002 requests per run, 2.0 of them dropped off the network" in text
     assert "**SUMO, network dispatch**: SUMO" in text

@@ -539,12 +539,17 @@ def scale_lines(kpis: dict[tuple[str, str], list[dict]]) -> list[str]:
     if runs:
         s = runs[0]["scenario"]
         fleets = sorted({int(r["scenario"]["fleet.size"]) for r in runs})
-        chargers = sorted({int(r["scenario"]["chargers.count"]) for r in runs})
+        by_table: dict[str, set[int]] = {}
+        for (_, name), rs in kpis.items():
+            by_table.setdefault(PAPER[name][0], set()).update(
+                int(r["scenario"]["chargers.count"]) for r in rs)
+        chargers = " / ".join(f"{'/'.join(map(str, sorted(counts)))} (Table {table})"
+                              for table, counts in sorted(by_table.items()))
         lines.insert(0, f"- **Scale** (read from the runs): {s['duration_h']:g} h from "
                         f"{s['start']}, "
                         f"{', '.join(map(str, fleets))} EVs, "
-                        f"{' / '.join(map(str, chargers))} stations × {s['chargers.posts']} "
-                        f"posts (Table 3 / Table 4), {s['demand.trips_per_day']:,} trips per day "
+                        f"{chargers} stations × {s['chargers.posts']} "
+                        f"posts, {s['demand.trips_per_day']:,} trips per day "
                         f"(TLC-calibrated synthetic"
                         f"{', Manhattan-only' if s['demand.manhattan_only'] else ''}).")
     return lines

@@ -12,6 +12,10 @@ Usage::
         [--scale 0.1] [--start 2024-05-01T16:00:00] [--hours 4] [--out runs/congestion]
     python tools/reproduce_paper.py --net manhattan --collect      # only rewrite the document
     python tools/reproduce_paper.py --net manhattan --eta-cost table4_3_power_of_1.1
+    python tools/reproduce_paper.py --net manhattan --start 2024-05-01T00:00:00 --hours 20
+        --only table3_4_power_of_10 table3_6_power_of_10_night
+        table3_7_power_of_10_night_no_interrupt --columns teleport estimate
+        --out runs/congestion-night --doc docs/congestion-night.md   # a window with a night
 
 Each run is an ordinary run folder ``<out>/<scenario>/seed<k>/`` (seeds 1..N). The tool is
 resumable: a run whose ``kpis.json`` exists (and is not partial) is not run again, so an

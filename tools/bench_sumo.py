@@ -3,6 +3,7 @@
     PYTHONPATH=. python tools/bench_sumo.py                      # build + meso, 2 simulated h
     PYTHONPATH=. python tools/bench_sumo.py --mode both --hours 1
     PYTHONPATH=. python tools/bench_sumo.py --skip-build --hours 24
+    PYTHONPATH=. python tools/bench_sumo.py --skip-build --hours 1 --hashes  # + event-log hashes
 
 Needs EVSUMO_DATA (osm/manhattan-drive.osm.gz; with --demand tlc_synth also the TLC sample
 the demand is calibrated on). The fleet run is the engine's ``run_scenario``: 2101 EVs, 270
@@ -17,6 +18,7 @@ stepping, routing, the rest: controller and set-up).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import resource
 import shutil
@@ -27,6 +29,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SYNTHETIC_KEPT = 0.8  # share of synthetic points in the box that land on the network
+#: the tables whose hashes ``--hashes`` prints (as tests/test_determinism.py hashes them)
+LOG_TABLES = ("events", "legs", "trips")
 
 
 def bench_build(data_dir: Path) -> None:
@@ -86,6 +90,14 @@ def bench_run(mode: str, hours: float, start: str, fleet: int, demand: list[str]
     return k
 
 
+def log_hashes(run_dir: Path) -> dict[str, str]:
+    """sha256 of each event-log table of a run folder, as tests/test_determinism.py hashes it."""
+    import pandas as pd
+
+    return {t: hashlib.sha256(pd.read_parquet(run_dir / f"{t}.parquet").to_csv(index=False)
+                              .encode()).hexdigest() for t in LOG_TABLES}
+
+
 def report(mode: str, k: dict, hours: float) -> None:
     """Print the figures of one run."""
     sim_s = hours * 3600.0
@@ -126,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="network region or .net.xml file the fleet runs on")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a scenario override for the fleet run, e.g. sumo.routing=astar")
+    parser.add_argument("--hashes", action="store_true",
+                        help="also print the sha256 of the events, legs and trips tables")
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for the runs (default: a new temporary folder each time)")
     args = parser.parse_args(argv)
@@ -142,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
         kpis = bench_run(mode, args.hours, args.start, args.fleet, demand, out, args.net,
                          args.step)
         report(mode, kpis, args.hours)
+        if args.hashes:
+            print(f"[{mode}] hashes " + " ".join(f"{t}={h[:12]}"
+                                                 for t, h in log_hashes(out / mode).items()))
     return 0
 
 

@@ -497,6 +497,7 @@ class SumoTravel(TravelModel):
         warned = self._warnings if self._warnings is not None else self._count_warnings()
         return {**self._counters, **self._router.counters,
                 "sumo_warnings": warned,
+                "arrival_looks": self._check.looks if self._check is not None else 0,
                 **{k: round(v, 3) for k, v in self._wall.items()},
                 "snap_points": sum(r.points for r in self._snap_reports),
                 "snap_dropped": dropped,

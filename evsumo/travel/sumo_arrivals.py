@@ -11,10 +11,13 @@ The bound is physical: micro, the speed seen plus the vehicle type's acceleratio
 step; meso (whose positions are segment starts and whose speeds can be invalid), twice the
 fastest lane speed of the route, from the end of the edge it was on. A vehicle is looked at
 after every step once it could arrive within the next one, and at most every
-:data:`LOOK_EVERY_S` before that. A removal within one step's reach of the destination counts
-as an arrival (misreporting at most one step's drive). A look also finds a vehicle that SUMO no
-longer knows although it never left in a step (removed between steps by someone else): it
-vanished, found at most :data:`LOOK_EVERY_S` late, without listing SUMO's vehicles every step.
+:data:`LOOK_EVERY_S` before that; in meso, whose bound grows by a whole step's reach a step,
+a vehicle seen within one step's reach of its target passes :meth:`ArrivalCheck.reached` at
+any later step whatever it does, so it is then looked at only every :data:`LOOK_EVERY_S`. A
+removal within one step's reach of the destination counts as an arrival (misreporting at most
+one step's drive). A look also finds a vehicle that SUMO no longer knows although it never
+left in a step (removed between steps by someone else): it vanished, found at most
+:data:`LOOK_EVERY_S` late, without listing SUMO's vehicles every step.
 """
 
 from __future__ import annotations
@@ -63,6 +66,7 @@ class ArrivalCheck:
         self._length, self._speed, self._accel = length, speed, float(accel_mps2)
         self._max_steps = LOOK_EVERY_S / self.step_s
         self._watched: dict[str, _Watched] = {}
+        self.looks = 0  # vehicles looked at so far
 
     def watch(self, vid: str, edges: Sequence[str], o_pos: float, d_pos: float,
               now: float) -> None:
@@ -92,6 +96,7 @@ class ArrivalCheck:
         micro, step_s, max_steps = self.micro, self.step_s, self._max_steps
         remaining = self._remaining_m
         unknown = []
+        looked = 0
         for vid, w in self._watched.items():
             if now < w.look_t:
                 continue
@@ -109,8 +114,12 @@ class ArrivalCheck:
                 index = v.getRouteIndex(vid)
             w.seen = Seen(road, pos_of(vid), index, v.getSpeed(vid) if micro else 0.0)
             w.seen_t = now
+            looked += 1
             steps = math.floor((remaining(w) - _MARGIN_M) / w.step_m)
+            if steps < 1 and not micro:  # any later removal counts as its arrival now
+                steps = max_steps
             w.look_t = now + step_s * min(max(steps, 1), max_steps)
+        self.looks += looked
         return unknown
 
     def seen(self, vid: str) -> Seen:

@@ -151,6 +151,7 @@ class SumoTravel(TravelModel):
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
         self._driving: dict[str, SumoLeg] = {}  # SUMO vehicle id -> leg
+        self._unestimated: list[SumoLeg] = []  # legs started since the last estimates
         self._snap_reports: list[SnapReport] = []
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
         self._trip_mph: dict[int, list[float]] = {}  # hour -> speeds of trip legs
@@ -395,11 +396,11 @@ class SumoTravel(TravelModel):
         """Insert the car into SUMO on a route to ``dest``; ``leg.done`` fires on arrival."""
         env = self.env
         self._advance_to(env.now)
-        est_mi, est_s = self.estimator.estimate(origin[0], origin[1], dest[0], dest[1])
         o_edge, o_pos = self._pos.get(car) or self._road_of(*origin)
         d_edge, d_pos = self._road_of(*dest)
-        leg = SumoLeg(car, kind, env.now, origin, dest, float(est_mi), float(est_s), env.event(),
+        leg = SumoLeg(car, kind, env.now, origin, dest, math.nan, math.nan, env.event(),
                       origin_road=(o_edge, o_pos), dest_road=(d_edge, d_pos))
+        self._unestimated.append(leg)
         if self._dead:
             return self._fail_now(leg, "sumo_error")
         if o_edge == d_edge and 0.0 <= d_pos - o_pos < _MIN_LEG_M:
@@ -457,6 +458,7 @@ class SumoTravel(TravelModel):
         """Take the car out of SUMO where it is now; it will be routed from that edge."""
         now = self.env.now
         leg = _sumo_leg(leg)
+        self._estimate_legs()  # the caller records the leg with its estimate
         vid = leg.vid
         if vid is None or self._driving.pop(vid, None) is None:
             if leg.result is not None:  # it ended this instant; its event is not processed yet
@@ -561,10 +563,24 @@ class SumoTravel(TravelModel):
         self._finish(leg, LegResult(0.0, 0.0, leg.origin[0], leg.origin[1], reason))
         return leg
 
-    @staticmethod
-    def _finish(leg: SumoLeg, result: LegResult) -> None:
+    def _finish(self, leg: SumoLeg, result: LegResult) -> None:
+        self._estimate_legs()  # the leg is recorded with its estimate
         leg.result = result
         leg.done.succeed(result)
+
+    def _estimate_legs(self) -> None:
+        """Give the legs started since the last call their teleport estimates (the legs
+        table's ``estimate_mi``/``estimate_s``), in one vectorised call: a leg's estimate is
+        only read when it ends or is interrupted, and legs end after a step. A leg whose
+        estimate the engine set already (a network ETA's) keeps it."""
+        legs = [leg for leg in self._unestimated if leg.estimate_mi != leg.estimate_mi]  # NaN
+        self._unestimated.clear()
+        if not legs:
+            return
+        ends = np.array([(*leg.origin, *leg.dest) for leg in legs], float).T
+        miles, seconds = self.estimator.estimate(ends[0], ends[1], ends[2], ends[3])
+        for leg, mi, sec in zip(legs, miles.tolist(), seconds.tolist(), strict=True):
+            leg.estimate_mi, leg.estimate_s = mi, sec
 
     def _where(self, vid: str, leg: SumoLeg) -> tuple[str, float, float]:
         """Edge, position and metres driven of a fleet vehicle in SUMO now."""

@@ -545,8 +545,7 @@ class SumoTravel(TravelModel):
         """Edges from (o_edge, o_pos) to (d_edge, d_pos); empty when unroutable."""
         if self.routing == "current":
             self._refresh_weights()
-            path = self._router.route(o_edge, o_pos, d_edge, d_pos)
-            return path.edges if path is not None else ()
+            return self._router.route_edges(o_edge, o_pos, d_edge, d_pos)
         find = self._sumo.simulation.findRoute
         if o_edge != d_edge:
             return tuple(find(o_edge, d_edge, FLEET_TYPE).edges)

@@ -57,8 +57,8 @@ class Tree:
     def path(self, node: int) -> list[int]:
         """Nodes from the root to ``node`` (forward) or from ``node`` to the root (backward)."""
         nodes = [node]
-        pred = self.pred
-        while (node := int(pred[node])) != _NO_PRED:
+        up = self.pred.item  # a Python int, without a numpy scalar per node
+        while (node := up(node)) != _NO_PRED:
             nodes.append(node)
         return nodes[::-1] if self.forward else nodes
 
@@ -133,11 +133,13 @@ class EdgeGraph:
     def _restore(self, edge_ids: Sequence[str] | np.ndarray, edge_length: np.ndarray,
                  arrays: dict[str, np.ndarray]) -> None:
         self.ids = np.asarray(edge_ids)
-        self.index = {e: i for i, e in enumerate(self.ids.tolist())}
+        self.id_list: list[str] = self.ids.tolist()
+        self.index = {e: i for i, e in enumerate(self.id_list)}
         self.length = np.asarray(edge_length, float)
         self.speed = np.asarray(arrays["speed"], float)
         #: where each edge ends (network x, y in m): straight-line bounds of search radii
         self.end_xy = np.asarray(arrays["end_xy"], float)
+        self._end_x, self._end_y = self.end_xy[:, 0].tolist(), self.end_xy[:, 1].tolist()
         self._rows, self._cols = arrays["rows"], arrays["cols"]
         rows, cols = self._rows, self._cols
         n = len(self.ids)
@@ -169,7 +171,12 @@ class EdgeGraph:
     def radius(self, root: int, targets: np.ndarray) -> float:
         """A search limit (s) that reaches ``targets`` from ``root`` in most cases: a
         multiple of the straight-line time at the top speed of the current weights."""
-        far = float(np.hypot(*(self.end_xy[targets] - self.end_xy[root]).T).max(initial=0.0))
+        if len(targets) == 1:  # a route: numpy's hypot of two floats, without the arrays
+            t = int(targets[0])
+            far = float(np.hypot(self._end_x[t] - self._end_x[root],
+                                 self._end_y[t] - self._end_y[root]))
+        else:
+            far = float(np.hypot(*(self.end_xy[targets] - self.end_xy[root]).T).max(initial=0.0))
         return SEARCH_SLACK * far / self.top_speed + SEARCH_MARGIN_S
 
 
@@ -257,23 +264,39 @@ class FleetRouter:
         if o == d and d_pos >= o_pos:
             return Path((o_edge,), self._partial(o, d_pos) - self._partial(o, o_pos),
                         d_pos - o_pos)
+        nodes = self._nodes(o, d)
+        if nodes is None:
+            return None
+        seconds, metres = self._along(nodes, o_pos, d_pos)
+        return Path(tuple(map(g.id_list.__getitem__, nodes)), seconds, metres)
+
+    def route_edges(self, o_edge: str, o_pos: float, d_edge: str, d_pos: float
+                    ) -> tuple[str, ...]:
+        """The edges of :meth:`route` (empty: no route), without its time and length."""
+        g = self.graph
+        o, d = g.index[o_edge], g.index[d_edge]
+        if o == d and d_pos >= o_pos:
+            return (o_edge,)
+        nodes = self._nodes(o, d)
+        return () if nodes is None else tuple(map(g.id_list.__getitem__, nodes))
+
+    def _nodes(self, o: int, d: int) -> list[int] | None:
+        """Nodes of the fastest path from edge ``o`` to edge ``d`` (round the block when they
+        are the same), on the backward tree of ``d`` if one reaches ``o``, else on the forward
+        tree of ``o``; None: there is none."""
+        g = self.graph
         back = self._trees.get((d, False))
         if back is not None and _reaches(back, g.successors[o] if o == d else np.array([o]),
                                          True):
             self.counters["route_tree_reuses"] += 1
-            nodes = self._path_to(back, o, d)
-        else:
-            ends = g.predecessors[o] if o == d else np.array([d])
-            nodes = self._path_from(self.tree(o, True, ends, every=False), o, d)
-        if nodes is None:
-            return None
-        seconds, metres = self._along(nodes, o_pos, d_pos)
-        return Path(tuple(g.ids[nodes].tolist()), seconds, metres)
+            return self._path_to(back, o, d)
+        ends = g.predecessors[o] if o == d else np.array([d])
+        return self._path_from(self.tree(o, True, ends, every=False), o, d)
 
     def _path_from(self, tree: Tree, o: int, d: int) -> list[int] | None:
         """Nodes o ... d on the forward tree of o (round the block when d == o)."""
         if d != o:
-            return tree.path(d) if np.isfinite(tree.time[d]) else None
+            return tree.path(d) if tree.time[d] < np.inf else None
         preds = self.graph.predecessors[o]
         if preds.size == 0 or not np.isfinite(tree.time[preds]).any():
             return None
@@ -358,5 +381,7 @@ def _reaches(tree: Tree, targets: np.ndarray, every: bool) -> bool:
     search, whose unreached nodes have no path."""
     if tree.limit == np.inf or targets.size == 0:
         return True
+    if targets.size == 1:  # a route's target: one comparison, not three numpy calls
+        return bool(tree.time[targets[0]] < np.inf)
     reached = np.isfinite(tree.time[targets])
     return bool(reached.all() if every else reached.any())

@@ -77,6 +77,7 @@ def test_routes_are_as_fast_as_sumos_own_on_free_flow(grid, grid_run):
         theirs = sumo.simulation.findRoute(ids[o], ids[d], "evsumo_fleet").edges
         assert ours is not None and theirs
         assert ours.edges[0] == ids[o] and ours.edges[-1] == ids[d]
+        assert router.route_edges(ids[o], 0.0, ids[d], 1.0) == ours.edges  # what drives use
         ours_s = sum(weights[e] for e in ours.edges)
         assert ours_s <= sum(weights[e] for e in theirs) + 1e-6
 

@@ -366,3 +366,33 @@ def test_random_points_lie_on_the_network_and_keep_the_uniform_draws_that_do(gri
     assert (lat[on_road] == first[0][on_road]).all() and (lon[on_road] == first[1][on_road]).all()
     with pytest.raises(EvsumoError, match="snap_max_m"):
         travel.random_points(5, (41.0, 41.01, -73.5, -73.49), np.random.default_rng(1))
+
+
+def test_meso_vehicle_within_a_step_of_its_target_is_looked_at_every_30_s(grid, grid_run):
+    # any later removal of such a vehicle counts as its arrival, so a look after each step
+    # would only find what the check already knows; it is looked at for vanishing alone
+    h = grid_run(grid, seed=1)  # meso, 5 s steps
+    a, b = h.point("A0A1", 10.0), h.point("E4E5", 150.0)
+    h.travel.place(0, *a)
+    leg = h.travel.drive(0, "trip", a, b)
+    check = h.travel._check
+    near = set()  # (seen at, next look at) of the looks within one step's reach
+    while leg.vid in check._watched:
+        w = check._watched[leg.vid]
+        if check._remaining_m(w) < w.step_m + 5.0:
+            near.add((w.seen_t, w.look_t))
+        h.env.run(until=h.env.now + 1.0)
+    assert near and all(look - seen == LOOK_EVERY_S for seen, look in near)
+    assert leg.done.value.failed is None
+
+
+def test_legs_carry_the_estimate_of_their_ends(grid, grid_run):
+    # the estimates of a step's legs are computed in one call: the same bits as one by one
+    h = grid_run(grid, seed=3)
+    out = _fleet_run(h, cars=8, legs=2, seed=3)
+    assert len(out) == 16
+    legs = [leg for leg in h.travel._car_leg.values()]
+    assert legs
+    for leg in legs:
+        mi, s = h.travel.estimator.estimate(*leg.origin, *leg.dest)
+        assert (leg.estimate_mi, leg.estimate_s) == (float(mi), float(s))

@@ -117,8 +117,9 @@ class ArrivalCheck:
             looked += 1
             steps = math.floor((remaining(w) - _MARGIN_M) / w.step_m)
             if steps < 1 and not micro:  # any later removal counts as its arrival now
-                steps = max_steps
-            w.look_t = now + step_s * min(max(steps, 1), max_steps)
+                w.look_t = now + step_s * max_steps
+            else:
+                w.look_t = now + step_s * min(max(steps, 1), max_steps)
         self.looks += looked
         return unknown
 

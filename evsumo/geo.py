@@ -4,62 +4,62 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 EARTH_RADIUS_MI = 3958.7613
 
 
-def _constant(value, dtype=np.float64) -> np.ndarray:
-    """A read-only 0-d array: as an operand it skips the Python-scalar conversion numpy makes
-    on every call (about half a microsecond, more than the arithmetic on a few cars)."""
-    out = np.array(value, dtype)
-    out.flags.writeable = False
-    return out
-
-
-_HALF = _constant(np.pi / 360)        # radians per degree, halved
-_ONE32 = _constant(1.0, np.float32)   # float32, as the vectorised formula caps the sine
-_TWO_R = _constant(2 * EARTH_RADIUS_MI)
-
-
 def haversine_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
     """Great-circle distance in miles; arguments broadcast like numpy arrays.
 
-    Differences are taken in float64 and the trigonometry runs in float32, which numpy
-    vectorises (about twice as fast over a fleet); the relative error stays below 1e-6
-    (under 2 mm on a mile), far below what the correction factor models.
+    Every path computes :func:`haversine_mi_scalar`'s float64 formula in the same order, so
+    an estimate over many cars and a single drive give the same bits.
     """
     if type(lat0) is np.ndarray and type(lon0) is np.ndarray and lat0.ndim == lon0.ndim == 1:
         if isinstance(lat1, float) and isinstance(lon1, float):   # np.float64 is a float
-            return _haversine_rows(lat0, lon0, lat1, lon1, True)
+            return _haversine_to_point(_f64(lat0), _f64(lon0), float(lat1), float(lon1))
         if (type(lat1) is np.ndarray and type(lon1) is np.ndarray
                 and lat1.shape == lon1.shape == lat0.shape == lon0.shape):
-            return _haversine_rows(lat0, lon0, lat1, lon1, False)
-    half = np.pi / 360
-    f32 = np.float32   # dtype=f32: the ufunc casts its float64 input, as astype would, in one call
-    s_lat = np.sin(np.subtract(lat1, lat0) * half, dtype=f32)
-    s_lon = np.sin(np.subtract(lon1, lon0) * half, dtype=f32)
-    cos_cos = np.cos(np.multiply(lat0, 2 * half), dtype=f32) * np.cos(np.multiply(lat1, 2 * half),
-                                                                    dtype=f32)
-    a = np.minimum(s_lat * s_lat + cos_cos * (s_lon * s_lon), f32(1.0))
-    return np.arcsin(np.sqrt(a)).astype(np.float64) * (2 * EARTH_RADIUS_MI)
+            return _haversine_pairs(_f64(lat0), _f64(lon0), _f64(lat1), _f64(lon1))
+    arrays = np.broadcast_arrays(*(np.asarray(x, np.float64) for x in (lat0, lon0, lat1, lon1)))
+    flat = [_f64(a.ravel()) for a in arrays]
+    return _haversine_pairs(*flat).reshape(arrays[0].shape)
 
 
-def _haversine_rows(lat0, lon0, lat1, lon1, point: bool) -> np.ndarray:
-    """:func:`haversine_mi` of 1-D ``lat0, lon0`` to one point or to as many points: the same
-    operations in the same order (so the same bits), the angles stacked to share numpy calls
-    (a request's few candidate cars make call overhead, not arithmetic, the cost); ``point``:
-    ``lat1, lon1`` are scalars."""
-    rows = [lat1 - lat0, lon1 - lon0, lat0 * 2.0] if point else \
-        [lat1 - lat0, lon1 - lon0, lat0 * 2.0, lat1 * 2.0]
-    # (2 lat) x half is lat x (2 half) exactly: doubling is exact
-    angles = (np.array(rows) * _HALF).astype(np.float32)
-    sines = np.sin(angles[:2])
-    sines = sines * sines
-    cosines = np.cos(angles[2:])
-    cos1 = np.cos(np.float32(lat1 * (np.pi / 180))) if point else cosines[1]
-    a = np.minimum(sines[0] + (cosines[0] * cos1) * sines[1], _ONE32)
-    return np.arcsin(np.sqrt(a)).astype(np.float64) * _TWO_R
+def _f64(a: np.ndarray) -> np.ndarray:
+    """``a`` as a contiguous float64 array (a copy only when it is not one already): one
+    compiled kernel serves every call."""
+    return np.ascontiguousarray(a, np.float64)
+
+
+# The kernels: a request's few candidate cars make numpy's per-call overhead, not arithmetic,
+# the cost (about 20 numpy calls for one Haversine); compiled, the whole formula is one call.
+# ``math.radians`` is ``x * (pi / 180)`` in CPython and in numba alike, and squares are products
+# (CPython's ``x ** 2`` calls libm's pow, which numba's compiler turns into a product): the
+# kernels' bits equal haversine_mi_scalar's.
+@numba.njit(cache=True)
+def _haversine_to_point(lat0, lon0, lat1, lon1):  # pragma: no cover - compiled
+    out = np.empty(lat0.size)
+    p1 = math.radians(lat1)
+    cos1 = math.cos(p1)
+    for i in range(lat0.size):
+        p0 = math.radians(lat0[i])
+        s_lat, s_lon = math.sin((p1 - p0) / 2), math.sin(math.radians(lon1 - lon0[i]) / 2)
+        a = s_lat * s_lat + math.cos(p0) * cos1 * (s_lon * s_lon)
+        out[i] = 2 * EARTH_RADIUS_MI * math.asin(math.sqrt(min(1.0, max(0.0, a))))
+    return out
+
+
+@numba.njit(cache=True)
+def _haversine_pairs(lat0, lon0, lat1, lon1):  # pragma: no cover - compiled
+    out = np.empty(lat0.size)
+    for i in range(lat0.size):
+        p0, p1 = math.radians(lat0[i]), math.radians(lat1[i])
+        s_lat, s_lon = math.sin((p1 - p0) / 2), math.sin(math.radians(lon1[i] - lon0[i]) / 2)
+        a = s_lat * s_lat + math.cos(p0) * math.cos(p1) * (s_lon * s_lon)
+        out[i] = 2 * EARTH_RADIUS_MI * math.asin(math.sqrt(min(1.0, max(0.0, a))))
+    return out
 
 
 def manhattan_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
@@ -73,8 +73,8 @@ def manhattan_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
 def haversine_mi_scalar(lat0: float, lon0: float, lat1: float, lon1: float) -> float:
     """:func:`haversine_mi` for one pair of floats (no numpy overhead)."""
     p0, p1 = math.radians(lat0), math.radians(lat1)
-    a = (math.sin((p1 - p0) / 2) ** 2
-         + math.cos(p0) * math.cos(p1) * math.sin(math.radians(lon1 - lon0) / 2) ** 2)
+    s_lat, s_lon = math.sin((p1 - p0) / 2), math.sin(math.radians(lon1 - lon0) / 2)
+    a = s_lat * s_lat + math.cos(p0) * math.cos(p1) * (s_lon * s_lon)
     return 2 * EARTH_RADIUS_MI * math.asin(math.sqrt(min(1.0, max(0.0, a))))
 
 

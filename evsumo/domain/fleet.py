@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
 from evsumo.domain.states import CarState
-from evsumo.geo import to_local_xy_mi
+from evsumo.geo import EARTH_RADIUS_MI, to_local_xy_mi
 
 
 class Fleet:
@@ -53,6 +55,8 @@ class Chargers:
         self.lat_ref = lat_ref
         self.p = minkowski_p
         self.xy = to_local_xy_mi(self.lat, self.lon, lat_ref)
+        k = math.pi / 180 * EARTH_RADIUS_MI       # to_local_xy_mi's scales, for nearest_available
+        self._scale = (k * math.cos(math.radians(lat_ref)), k)
         self.tree = cKDTree(self.xy)
 
     def busy(self, charger: int) -> bool:
@@ -66,9 +70,33 @@ class Chargers:
         dx, dy = xy[:, :1] - self.xy[:, 0], xy[:, 1:] - self.xy[:, 1]
         return np.abs(dx) + np.abs(dy) if self.p == 1 else np.hypot(dx, dy)
 
+    def nearest_available(self, lat: np.ndarray, lon: np.ndarray,
+                          available: np.ndarray) -> np.ndarray:
+        """Index of the nearest available station (by the ranking geometry, ties to the lower
+        index) of each point, or -1 if none is available: :meth:`plane_miles`' arithmetic in
+        one compiled pass, without the matrix."""
+        return _nearest_available(np.ascontiguousarray(lat, np.float64),
+                                  np.ascontiguousarray(lon, np.float64), *self._scale,
+                                  self.xy, available, self.p == 1)
+
     def nearest(self, lat, lon, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Indices of the ``k`` nearest stations (by the ranking geometry) of each point."""
         xy = to_local_xy_mi(np.atleast_1d(lat), np.atleast_1d(lon), self.lat_ref)
         k = min(k, self.size)
         dist, idx = self.tree.query(xy, k=k, p=self.p)
         return idx.reshape(len(xy), k), dist.reshape(len(xy), k)
+
+
+@numba.njit(cache=True)
+def _nearest_available(lat, lon, kx, ky, xy, available, manhattan):  # pragma: no cover
+    out = np.full(lat.size, -1, np.intp)
+    for i in range(lat.size):
+        x, y = lon[i] * kx, lat[i] * ky
+        best = np.inf
+        for j in range(xy.shape[0]):
+            if available[j]:
+                dx, dy = x - xy[j, 0], y - xy[j, 1]
+                d = abs(dx) + abs(dy) if manhattan else math.hypot(dx, dy)
+                if d < best:
+                    best, out[i] = d, j
+    return out

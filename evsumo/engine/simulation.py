@@ -21,6 +21,7 @@ import simpy
 
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.domain.states import CarState, ChargerState, TripState
+from evsumo.engine import kernels
 from evsumo.engine.eta import charging_eta, matching_eta
 from evsumo.policies.charging import available_chargers
 from evsumo.policies.protocols import AvailableSet, Candidates, ChargerChoice, Selector, Threshold
@@ -98,9 +99,8 @@ class Simulation:
         self._charge_kw = np.array(fleet.charge_kw)
         self._target_soc = np.array(scenario.charging.target_soc)
         self._s_per_h, self._zero = np.array(3600.0), np.array(0.0)
-        self._states = [np.array(s, fleet.state.dtype) for s in range(len(CarState))]
         cap = scenario.matching.max_pickup_min
-        self._max_pickup_s = np.array(cap * 60.0) if cap > 0 else None
+        self._max_pickup_s = cap * 60.0 if cap > 0 else np.inf
         # charging.snapshot: cars this arrival's charging decision sent (matching sees them idle)
         self._sent_now: list[int] | None = [] if scenario.charging.snapshot else None
         # matching.eta / charging.eta = "network": re-rankers over the travel model's ETAs
@@ -199,7 +199,7 @@ class Simulation:
             if cars.size == 0:
                 self._trip_state(trip, TripState.UNAVAILABLE)
                 reason = "no_car"
-            elif self._max_pickup_s is not None and cand.pickup_s.min() > self._max_pickup_s:
+            elif cand.pickup_s.min() > self._max_pickup_s:
                 reason = "pickup_over_max"       # every available car (candidate) is too far
             else:
                 reason = "no_feasible_car"
@@ -214,26 +214,21 @@ class Simulation:
         """Cars that can serve ``trip``: enough energy for pickup + trip + reserve, keeping
         min_soc, and a pickup within matching.max_pickup_min."""
         f, d = self.fleet, self.demand
-        spare_kwh = soc * self._battery_kwh - pickup_mi * self._kwh_per_mi
         need_kwh = (d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi + self._min_kwh
-        feasible = spare_kwh >= need_kwh
-        if self._max_pickup_s is not None:
-            feasible &= pickup_s <= self._max_pickup_s
-        return feasible
+        return kernels.feasible(soc, pickup_mi, pickup_s, f.battery_kwh, f.kwh_per_mi,
+                                float(need_kwh), self._max_pickup_s)
 
     def _positions_now(self, cars: np.ndarray):
         """Position and SoC of candidate cars now; cars driving to a charger are mid-leg, and
         charging cars hold what they charged so far (as interrupting them would credit)."""
         f = self.fleet
-        lat, lon, soc = f.lat[cars], f.lon[cars], f.soc[cars]
-        state = f.state[cars]
-        plugged = (state == self._states[CHARGING]).nonzero()[0]
-        if plugged.size:
-            soc[plugged] += self._charged_kwh(cars[plugged]) / self._battery_kwh
-        moving = (state == self._states[TO_CHARGER]).nonzero()[0]
+        lat, lon, soc, moving = kernels.candidates_now(
+            cars, f.state, f.lat, f.lon, f.soc, f.charge_start_s, float(self.env.now), CHARGING,
+            TO_CHARGER, f.charge_kw, self.charge_cfg.target_soc, f.battery_kwh)
         if moving.size:
-            lat[moving], lon[moving], miles = self.travel.where_many(cars[moving], f.leg)
-            soc[moving] -= miles * self._kwh_per_mi / self._battery_kwh
+            now_lat, now_lon, miles = self.travel.where_many(cars[moving], f.leg)
+            kernels.place_moving(lat, lon, soc, moving, now_lat, now_lon, miles, f.kwh_per_mi,
+                                 f.battery_kwh)
         return lat, lon, soc
 
     def _charged_kwh(self, cars):

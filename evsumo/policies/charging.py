@@ -5,10 +5,8 @@ from __future__ import annotations
 import bisect
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from evsumo.domain.fleet import Chargers
-from evsumo.geo import to_local_xy_mi
 from evsumo.policies.config import ChargingConfig
 from evsumo.policies.protocols import ChargerChoice, Threshold
 from evsumo.policies.registry import CHARGER_CHOICES, THRESHOLDS
@@ -83,14 +81,7 @@ class ClosestAvailableCharger(ChargerChoice):
     def choose(self, lat: np.ndarray, lon: np.ndarray, chargers: Chargers,
                available: np.ndarray) -> np.ndarray:
         """Station index per car, or -1 when none is acceptable."""
-        if not np.count_nonzero(available):
-            return np.full(len(lat), -1)
-        if len(lat) * chargers.size <= 50_000:  # a few cars: a direct distance matrix is cheapest
-            return np.where(available, chargers.plane_miles(lat, lon), np.inf).argmin(axis=1)
-        xy = to_local_xy_mi(lat, lon, chargers.lat_ref)
-        ok = np.flatnonzero(available)
-        _, idx = cKDTree(chargers.xy[ok]).query(xy, k=1, p=chargers.p)
-        return ok[np.asarray(idx).reshape(-1)]
+        return chargers.nearest_available(lat, lon, available)
 
 
 @CHARGER_CHOICES.register("power_of_d")

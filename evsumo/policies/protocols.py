@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from typing import NamedTuple, Protocol, runtime_checkable
 
+import numba
 import numpy as np
 
 from evsumo.domain.fleet import Chargers, Fleet
@@ -28,11 +29,38 @@ class Candidates(NamedTuple):
     feasible: np.ndarray
 
     def nearest(self, k: int) -> np.ndarray:
-        """Indices of the ``k`` cars with the shortest pickup estimate, closest first."""
+        """Indices of the ``k`` cars with the shortest pickup estimate, closest first; equal
+        estimates (cars at one station) in car order."""
         if k >= len(self.car):
             return np.lexsort((self.car, self.pickup_s))
-        part = self.pickup_s.argpartition(k - 1)[:k]
-        return part[np.lexsort((self.car[part], self.pickup_s[part]))]
+        return _nearest(self.pickup_s, self.car, k)
+
+
+@numba.njit(cache=True)
+def _before(t, c, u, e):  # pragma: no cover - compiled
+    """``(t, c) < (u, e)`` in np.lexsort's order (NaN after every number)."""
+    if t == u or (t != t and u != u):
+        return c < e
+    return t < u or (u != u)
+
+
+@numba.njit(cache=True)
+def _nearest(pickup_s, car, k):  # pragma: no cover - compiled
+    """The indices of the ``k`` (< n) smallest ``(pickup_s, car)`` pairs, in order: one pass
+    that keeps the best k by insertion (k is a request's d; most cars fail the first test)."""
+    best = np.empty(k, np.intp)
+    m = 0
+    for i in range(pickup_s.size):
+        t, c = pickup_s[i], car[i]
+        if m == k and not _before(t, c, pickup_s[best[k - 1]], car[best[k - 1]]):
+            continue
+        j = min(m, k - 1)
+        while j > 0 and _before(t, c, pickup_s[best[j - 1]], car[best[j - 1]]):
+            best[j] = best[j - 1]
+            j -= 1
+        best[j] = i
+        m = min(m + 1, k)
+    return best
 
 
 @runtime_checkable

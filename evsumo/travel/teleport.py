@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import numba
 import numpy as np
 import simpy
 
@@ -13,7 +14,7 @@ from evsumo.region import Region
 from evsumo.travel.base import Leg, LegResult, TravelModel
 
 #: rows of the per-car table of the latest leg (for :meth:`TeleportTravel.where_many`): the
-#: position and miles now are ``[lat0, lon0, 0] + share × [dlat, dlon, miles]``, in one operation
+#: position and miles now are ``[lat0, lon0, 0] + share × [dlat, dlon, miles]``
 _START, _LAT0, _LON0, _ZERO, _DLAT, _DLON, _MI, _S = range(8)
 _ROWS = 8
 
@@ -88,11 +89,24 @@ class TeleportTravel(TravelModel):
 
     def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None]
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        t = self._latest.take(cars, axis=1)
-        share = np.minimum((self.env.now - t[_START]) / t[_S], 1.0)
-        lat, lon, miles = t[_LAT0:_ZERO + 1] + share * t[_DLAT:_MI + 1]
-        return lat, lon, miles
+        return _where_many(self._latest, cars, float(self.env.now))
 
     def interrupt(self, leg: Leg) -> LegResult:
         # a timeout cannot be cancelled; the engine stops waiting for it, which is enough
         return self.where(leg)
+
+
+@numba.njit(cache=True, error_model="numpy")   # numpy's division: inf / 0 is inf, no raise
+def _where_many(latest, cars, now_s):  # pragma: no cover - compiled
+    """Where ``cars`` are on their latest legs at ``now_s`` (a finished leg: at its end) and
+    the miles they drove: ``(lat, lon, miles)``, the rows of the per-car table interpolated
+    as numpy would (``start + share × delta``)."""
+    n = cars.size
+    lat, lon, miles = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        car = cars[i]
+        share = min((now_s - latest[_START, car]) / latest[_S, car], 1.0)
+        lat[i] = latest[_LAT0, car] + share * latest[_DLAT, car]
+        lon[i] = latest[_LON0, car] + share * latest[_DLON, car]
+        miles[i] = latest[_ZERO, car] + share * latest[_MI, car]
+    return lat, lon, miles

@@ -1,0 +1,62 @@
+"""The fleet controller's per-request arithmetic as compiled loops (numba).
+
+A request looks at a few to a few hundred cars: numpy's per-call overhead (about a microsecond
+a call, a few dozen calls a request), not the arithmetic, was the cost. Each kernel does one
+step of :class:`~evsumo.engine.simulation.Simulation` in one call, with numpy's operations in
+numpy's order, so the results keep numpy's bits (no fused multiply-adds: numba compiles without
+fast-math). Arguments are contiguous arrays and floats.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, error_model="numpy")   # numpy's float division: x / 0 is inf
+
+
+@_jit
+def candidates_now(cars, state, lat, lon, soc, charge_start_s, now_s, charging, to_charger,
+                   charge_kw, target_soc, battery_kwh):  # pragma: no cover - compiled
+    """Position and SoC of ``cars`` now, plugged cars credited with what they charged so far
+    (rate × time plugged, up to the target, not below zero); and the indices (into ``cars``)
+    of the cars driving to a charger, whose positions the travel model knows."""
+    n = cars.size
+    out_lat, out_lon, out_soc = np.empty(n), np.empty(n), np.empty(n)
+    moving = np.empty(n, np.intp)
+    m = 0
+    for i in range(n):
+        car = cars[i]
+        out_lat[i], out_lon[i], s = lat[car], lon[car], soc[car]
+        if state[car] == charging:
+            kwh = min(charge_kw * (now_s - charge_start_s[car]) / 3600.0,
+                      (target_soc - s) * battery_kwh)
+            s = s + max(kwh, 0.0) / battery_kwh
+        elif state[car] == to_charger:
+            moving[m] = i
+            m += 1
+        out_soc[i] = s
+    return out_lat, out_lon, out_soc, moving[:m]
+
+
+@_jit
+def place_moving(lat, lon, soc, moving, now_lat, now_lon, miles, kwh_per_mi,
+                 battery_kwh):  # pragma: no cover - compiled
+    """Put the cars at ``moving`` where the travel model says they are, less the energy of the
+    miles they drove so far (in place)."""
+    for j in range(moving.size):
+        i = moving[j]
+        lat[i], lon[i] = now_lat[j], now_lon[j]
+        soc[i] = soc[i] - miles[j] * kwh_per_mi / battery_kwh
+
+
+@_jit
+def feasible(soc, pickup_mi, pickup_s, battery_kwh, kwh_per_mi, need_kwh,
+             max_pickup_s):  # pragma: no cover - compiled
+    """Cars whose spare energy after the pickup covers ``need_kwh`` and whose pickup takes at
+    most ``max_pickup_s`` (inf: no limit)."""
+    out = np.empty(soc.size, np.bool_)
+    for i in range(soc.size):
+        spare = soc[i] * battery_kwh - pickup_mi[i] * kwh_per_mi
+        out[i] = spare >= need_kwh and pickup_s[i] <= max_pickup_s
+    return out

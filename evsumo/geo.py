@@ -16,21 +16,16 @@ def haversine_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
     Every path computes :func:`haversine_mi_scalar`'s float64 formula in the same order, so
     an estimate over many cars and a single drive give the same bits.
     """
+    # 1-D arrays to a point or pairwise: straight to a kernel (numba compiles one per dtype
+    # and memory layout); anything else is broadcast and flattened first
     if type(lat0) is np.ndarray and type(lon0) is np.ndarray and lat0.ndim == lon0.ndim == 1:
         if isinstance(lat1, float) and isinstance(lon1, float):   # np.float64 is a float
-            return _haversine_to_point(_f64(lat0), _f64(lon0), float(lat1), float(lon1))
+            return _haversine_to_point(lat0, lon0, lat1, lon1)
         if (type(lat1) is np.ndarray and type(lon1) is np.ndarray
                 and lat1.shape == lon1.shape == lat0.shape == lon0.shape):
-            return _haversine_pairs(_f64(lat0), _f64(lon0), _f64(lat1), _f64(lon1))
+            return _haversine_pairs(lat0, lon0, lat1, lon1)
     arrays = np.broadcast_arrays(*(np.asarray(x, np.float64) for x in (lat0, lon0, lat1, lon1)))
-    flat = [_f64(a.ravel()) for a in arrays]
-    return _haversine_pairs(*flat).reshape(arrays[0].shape)
-
-
-def _f64(a: np.ndarray) -> np.ndarray:
-    """``a`` as a contiguous float64 array (a copy only when it is not one already): one
-    compiled kernel serves every call."""
-    return np.ascontiguousarray(a, np.float64)
+    return _haversine_pairs(*(a.ravel() for a in arrays)).reshape(arrays[0].shape)
 
 
 # The kernels: a request's few candidate cars make numpy's per-call overhead, not arithmetic,

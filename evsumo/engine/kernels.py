@@ -18,16 +18,17 @@ _jit = numba.njit(cache=True, error_model="numpy")   # numpy's float division: x
 @_jit
 def candidates_now(cars, state, lat, lon, soc, charge_start_s, now_s, charging, to_charger,
                    charge_kw, target_soc, battery_kwh):  # pragma: no cover - compiled
-    """Position and SoC of ``cars`` now, plugged cars credited with what they charged so far
-    (rate × time plugged, up to the target, not below zero); and the indices (into ``cars``)
-    of the cars driving to a charger, whose positions the travel model knows."""
+    """Rows ``lat, lon, soc`` of ``cars`` now, plugged cars credited with what they charged so
+    far (rate × time plugged, up to the target, not below zero); and the indices (into
+    ``cars``) of the cars driving to a charger, whose positions the travel model knows. (Two
+    arrays, not four: handing an array back to Python costs more than the loop.)"""
     n = cars.size
-    out_lat, out_lon, out_soc = np.empty(n), np.empty(n), np.empty(n)
+    out = np.empty((3, n))
     moving = np.empty(n, np.intp)
     m = 0
     for i in range(n):
         car = cars[i]
-        out_lat[i], out_lon[i], s = lat[car], lon[car], soc[car]
+        out[0, i], out[1, i], s = lat[car], lon[car], soc[car]
         if state[car] == charging:
             kwh = min(charge_kw * (now_s - charge_start_s[car]) / 3600.0,
                       (target_soc - s) * battery_kwh)
@@ -35,8 +36,8 @@ def candidates_now(cars, state, lat, lon, soc, charge_start_s, now_s, charging, 
         elif state[car] == to_charger:
             moving[m] = i
             m += 1
-        out_soc[i] = s
-    return out_lat, out_lon, out_soc, moving[:m]
+        out[2, i] = s
+    return out, moving[:m]
 
 
 @_jit
@@ -60,3 +61,29 @@ def feasible(soc, pickup_mi, pickup_s, battery_kwh, kwh_per_mi, need_kwh,
         spare = soc[i] * battery_kwh - pickup_mi[i] * kwh_per_mi
         out[i] = spare >= need_kwh and pickup_s[i] <= max_pickup_s
     return out
+
+
+@_jit
+def cars_to_charge(cars, soc, stranded, threshold, target_soc):  # pragma: no cover - compiled
+    """Of ``cars`` (in car order), those with SoC at most ``threshold`` and below the target
+    that are not stranded, the emptiest batteries first (equal SoC: car order)."""
+    keep = np.empty(cars.size, np.intp)
+    m = 0
+    for car in cars:
+        if soc[car] <= threshold and soc[car] < target_soc and not stranded[car]:
+            keep[m] = car
+            m += 1
+    keep = keep[:m]
+    if m > 1:
+        keep = keep[np.argsort(soc[keep], kind="mergesort")]   # mergesort: a stable sort
+    return keep
+
+
+@_jit
+def free_posts(posts, occupancy, available):  # pragma: no cover - compiled
+    """Free posts over the available stations."""
+    total = 0
+    for j in range(posts.size):
+        if available[j]:
+            total += posts[j] - occupancy[j]
+    return total

@@ -222,7 +222,7 @@ class Simulation:
         """Position and SoC of candidate cars now; cars driving to a charger are mid-leg, and
         charging cars hold what they charged so far (as interrupting them would credit)."""
         f = self.fleet
-        lat, lon, soc, moving = kernels.candidates_now(
+        (lat, lon, soc), moving = kernels.candidates_now(
             cars, f.state, f.lat, f.lon, f.soc, f.charge_start_s, float(self.env.now), CHARGING,
             TO_CHARGER, f.charge_kw, self.charge_cfg.target_soc, f.battery_kwh)
         if moving.size:
@@ -307,21 +307,17 @@ class Simulation:
         else:
             cars = np.flatnonzero(f.state == IDLE)
         self._charging_stale, self._last_c_t = False, c_t
-        soc = f.soc[cars]
-        keep = (soc <= c_t) & (soc < self._target_soc) & ~self._stranded[cars]
-        cars = cars[keep]
+        cars = kernels.cars_to_charge(cars, f.soc, self._stranded, c_t, cfg.target_soc)
         self._to_place = set(cars.tolist())   # cars leave it as they are sent
         if cars.size == 0:
             return
-        if cars.size > 1:
-            cars = cars[np.argsort(soc[keep], kind="stable")]   # the emptiest batteries first
         available = available_chargers(ch, cfg.alpha)
         per_car = cfg.alpha_check == "per_car"
         while cars.size and np.count_nonzero(available):   # count_nonzero: 3x cheaper than any
             # Choosing a station for more cars than there are free posts is mostly wasted work:
             # the rest are looked at again once these are placed.
-            take = int(min(cars.size, (ch.posts - ch.occupancy)[available].sum() + 1)
-                       if per_car else cars.size)
+            take = (min(cars.size, kernels.free_posts(ch.posts, ch.occupancy, available) + 1)
+                    if per_car else cars.size)
             batch, cars = cars[:take], cars[take:]
             if self._charge_eta is None:
                 choice = self.policies.charger_choice.choose(f.lat[batch], f.lon[batch], ch,

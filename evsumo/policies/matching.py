@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from evsumo.domain.fleet import Fleet
@@ -20,10 +21,16 @@ from evsumo.policies.registry import SELECTORS
 
 def _highest_soc_feasible(cand: Candidates, idx: np.ndarray) -> int:
     """Among ``idx`` (closest first), the feasible car with the highest SoC; ties → closest."""
-    ok = idx[cand.feasible[idx]]
-    if ok.size == 0:
-        return -1
-    return int(ok[cand.soc[ok].argmax()])
+    return int(_highest_soc_among(idx, cand.feasible, cand.soc))
+
+
+@numba.njit(cache=True)
+def _highest_soc_among(idx, feasible, soc):  # pragma: no cover - compiled
+    best = -1
+    for i in idx:
+        if feasible[i] and (best < 0 or soc[i] > soc[best]):
+            best = i
+    return best
 
 
 @SELECTORS.register("closest")

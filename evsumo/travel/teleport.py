@@ -43,6 +43,7 @@ class TeleportTravel(TravelModel):
         self._seconds_per_mi_0d = np.array(self._seconds_per_mi)
         self.env: simpy.Environment | None = None
         self._latest = np.zeros((_ROWS, 0))    # per car (column): its latest leg, for where_many
+        self._rows: list[np.ndarray] = []
 
     @property
     def ranking_minkowski_p(self) -> int:
@@ -73,11 +74,14 @@ class TeleportTravel(TravelModel):
             grown = np.zeros((_ROWS, max(2 * n, car + 1)))
             grown[:, :n] = self._latest
             self._latest = grown
+            self._rows = list(grown)   # row views: a scalar store each, cheaper than a column
         # a leg of no duration has ended at once: a start of -inf makes its share inf / 0 = inf
         # (no division-by-zero flag), which where_many caps at 1 like any finished leg
         start, span = (self.env.now, seconds) if seconds > 0 else (-np.inf, 0.0)
-        self._latest[:, car] = (start, origin[0], origin[1], 0.0, dest[0] - origin[0],
-                                dest[1] - origin[1], miles, span)
+        rows = self._rows
+        rows[_START][car], rows[_LAT0][car], rows[_LON0][car] = start, origin[0], origin[1]
+        rows[_DLAT][car], rows[_DLON][car] = dest[0] - origin[0], dest[1] - origin[1]
+        rows[_MI][car], rows[_S][car] = miles, span
         return Leg(car, kind, self.env.now, origin, dest, miles, seconds, done)
 
     def where(self, leg: Leg) -> LegResult:
@@ -89,7 +93,8 @@ class TeleportTravel(TravelModel):
 
     def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None]
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return _where_many(self._latest, cars, float(self.env.now))
+        lat, lon, miles = _where_many(self._latest, cars, float(self.env.now))
+        return lat, lon, miles
 
     def interrupt(self, leg: Leg) -> LegResult:
         # a timeout cannot be cancelled; the engine stops waiting for it, which is enough
@@ -99,14 +104,13 @@ class TeleportTravel(TravelModel):
 @numba.njit(cache=True, error_model="numpy")   # numpy's division: inf / 0 is inf, no raise
 def _where_many(latest, cars, now_s):  # pragma: no cover - compiled
     """Where ``cars`` are on their latest legs at ``now_s`` (a finished leg: at its end) and
-    the miles they drove: ``(lat, lon, miles)``, the rows of the per-car table interpolated
-    as numpy would (``start + share × delta``)."""
-    n = cars.size
-    lat, lon, miles = np.empty(n), np.empty(n), np.empty(n)
-    for i in range(n):
+    the miles they drove: rows ``lat, lon, miles``, the per-car table interpolated as numpy
+    would (``start + share × delta``)."""
+    out = np.empty((3, cars.size))     # one array: handing each back to Python has a cost
+    for i in range(cars.size):
         car = cars[i]
         share = min((now_s - latest[_START, car]) / latest[_S, car], 1.0)
-        lat[i] = latest[_LAT0, car] + share * latest[_DLAT, car]
-        lon[i] = latest[_LON0, car] + share * latest[_DLON, car]
-        miles[i] = latest[_ZERO, car] + share * latest[_MI, car]
-    return lat, lon, miles
+        out[0, i] = latest[_LAT0, car] + share * latest[_DLAT, car]
+        out[1, i] = latest[_LON0, car] + share * latest[_DLON, car]
+        out[2, i] = latest[_ZERO, car] + share * latest[_MI, car]
+    return out

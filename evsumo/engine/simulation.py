@@ -116,16 +116,17 @@ class Simulation:
             self._to_place.add(car)
         else:
             self._to_place.discard(car)
-        self.rec.event(time_s=self.env.now, kind="car", state=STATE_NAMES[state], car=car,
-                       trip=trip, charger=charger, soc=f.soc[car], lat=f.lat[car], lon=f.lon[car])
+        # positional, in the event columns' order: keywords cost 30% more on ~2M events
+        self.rec.event(self.env.now, "car", STATE_NAMES[state], car, trip, charger, f.soc[car],
+                       f.lat[car], f.lon[car])
 
     def _trip_state(self, trip: int, state: TripState, car: int = -1, reason: str = "") -> None:
         self.rec.trip_state[trip] = state
         if reason:
             self.rec.trip_reason[trip] = reason
         d = self.demand
-        self.rec.event(time_s=self.env.now, kind="trip", state=TRIP_STATE_NAMES[state], car=car,
-                       trip=trip, lat=d.pickup_lat[trip], lon=d.pickup_lon[trip])
+        self.rec.event(self.env.now, "trip", TRIP_STATE_NAMES[state], car, trip, -1, np.nan,
+                       d.pickup_lat[trip], d.pickup_lon[trip])    # positional, as above
 
     def _charger_event(self, charger: int) -> None:
         c = self.chargers

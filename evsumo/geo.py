@@ -20,22 +20,28 @@ def haversine_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
     # and memory layout); anything else is broadcast and flattened first
     if type(lat0) is np.ndarray and type(lon0) is np.ndarray and lat0.ndim == lon0.ndim == 1:
         if isinstance(lat1, float) and isinstance(lon1, float):   # np.float64 is a float
-            return _haversine_to_point(lat0, lon0, lat1, lon1)
+            out = np.empty(lat0.size)
+            _haversine_to_point(lat0, lon0, lat1, lon1, out)
+            return out
         if (type(lat1) is np.ndarray and type(lon1) is np.ndarray
                 and lat1.shape == lon1.shape == lat0.shape == lon0.shape):
-            return _haversine_pairs(lat0, lon0, lat1, lon1)
+            out = np.empty(lat0.size)
+            _haversine_pairs(lat0, lon0, lat1, lon1, out)
+            return out
     arrays = np.broadcast_arrays(*(np.asarray(x, np.float64) for x in (lat0, lon0, lat1, lon1)))
-    return _haversine_pairs(*(a.ravel() for a in arrays)).reshape(arrays[0].shape)
+    out = np.empty(arrays[0].shape)
+    _haversine_pairs(*(a.ravel() for a in arrays), out.reshape(-1))
+    return out
 
 
 # The kernels: a request's few candidate cars make numpy's per-call overhead, not arithmetic,
 # the cost (about 20 numpy calls for one Haversine); compiled, the whole formula is one call.
+# They fill an array allocated here: an array handed back from compiled code costs more.
 # ``math.radians`` is ``x * (pi / 180)`` in CPython and in numba alike, and squares are products
 # (CPython's ``x ** 2`` calls libm's pow, which numba's compiler turns into a product): the
 # kernels' bits equal haversine_mi_scalar's.
 @numba.njit(cache=True)
-def _haversine_to_point(lat0, lon0, lat1, lon1):  # pragma: no cover - compiled
-    out = np.empty(lat0.size)
+def _haversine_to_point(lat0, lon0, lat1, lon1, out):  # pragma: no cover - compiled
     p1 = math.radians(lat1)
     cos1 = math.cos(p1)
     for i in range(lat0.size):
@@ -43,18 +49,15 @@ def _haversine_to_point(lat0, lon0, lat1, lon1):  # pragma: no cover - compiled
         s_lat, s_lon = math.sin((p1 - p0) / 2), math.sin(math.radians(lon1 - lon0[i]) / 2)
         a = s_lat * s_lat + math.cos(p0) * cos1 * (s_lon * s_lon)
         out[i] = 2 * EARTH_RADIUS_MI * math.asin(math.sqrt(min(1.0, max(0.0, a))))
-    return out
 
 
 @numba.njit(cache=True)
-def _haversine_pairs(lat0, lon0, lat1, lon1):  # pragma: no cover - compiled
-    out = np.empty(lat0.size)
+def _haversine_pairs(lat0, lon0, lat1, lon1, out):  # pragma: no cover - compiled
     for i in range(lat0.size):
         p0, p1 = math.radians(lat0[i]), math.radians(lat1[i])
         s_lat, s_lon = math.sin((p1 - p0) / 2), math.sin(math.radians(lon1[i] - lon0[i]) / 2)
         a = s_lat * s_lat + math.cos(p0) * math.cos(p1) * (s_lon * s_lon)
         out[i] = 2 * EARTH_RADIUS_MI * math.asin(math.sqrt(min(1.0, max(0.0, a))))
-    return out
 
 
 def manhattan_mi(lat0, lon0, lat1, lon1) -> np.ndarray:

@@ -75,9 +75,10 @@ class Chargers:
         """Index of the nearest available station (by the ranking geometry, ties to the lower
         index) of each point, or -1 if none is available: :meth:`plane_miles`' arithmetic in
         one compiled pass, without the matrix."""
-        return _nearest_available(np.ascontiguousarray(lat, np.float64),
-                                  np.ascontiguousarray(lon, np.float64), *self._scale,
-                                  self.xy, available, self.p == 1)
+        out = np.full(len(lat), -1, np.intp)
+        _nearest_available(np.asarray(lat, np.float64), np.asarray(lon, np.float64),
+                           *self._scale, self.xy, available, self.p == 1, out)
+        return out
 
     def nearest(self, lat, lon, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Indices of the ``k`` nearest stations (by the ranking geometry) of each point."""
@@ -88,8 +89,7 @@ class Chargers:
 
 
 @numba.njit(cache=True)
-def _nearest_available(lat, lon, kx, ky, xy, available, manhattan):  # pragma: no cover
-    out = np.full(lat.size, -1, np.intp)
+def _nearest_available(lat, lon, kx, ky, xy, available, manhattan, out):  # pragma: no cover
     for i in range(lat.size):
         x, y = lon[i] * kx, lat[i] * ky
         best = np.inf
@@ -99,4 +99,3 @@ def _nearest_available(lat, lon, kx, ky, xy, available, manhattan):  # pragma: n
                 d = abs(dx) + abs(dy) if manhattan else math.hypot(dx, dy)
                 if d < best:
                     best, out[i] = d, j
-    return out

@@ -4,7 +4,8 @@ A request looks at a few to a few hundred cars: numpy's per-call overhead (about
 a call, a few dozen calls a request), not the arithmetic, was the cost. Each kernel does one
 step of :class:`~evsumo.engine.simulation.Simulation` in one call, with numpy's operations in
 numpy's order, so the results keep numpy's bits (no fused multiply-adds: numba compiles without
-fast-math). Arguments are contiguous arrays and floats.
+fast-math). Arguments are arrays and floats; results go into arrays the caller allocated
+(an array handed back from compiled code costs more than allocating it in Python).
 """
 
 from __future__ import annotations
@@ -17,14 +18,12 @@ _jit = numba.njit(cache=True, error_model="numpy")   # numpy's float division: x
 
 @_jit
 def candidates_now(cars, state, lat, lon, soc, charge_start_s, now_s, charging, to_charger,
-                   charge_kw, target_soc, battery_kwh):  # pragma: no cover - compiled
-    """Rows ``lat, lon, soc`` of ``cars`` now, plugged cars credited with what they charged so
-    far (rate × time plugged, up to the target, not below zero); and the indices (into
-    ``cars``) of the cars driving to a charger, whose positions the travel model knows. (Two
-    arrays, not four: handing an array back to Python costs more than the loop.)"""
+                   charge_kw, target_soc, battery_kwh, out, moving):  # pragma: no cover
+    """Into rows ``lat, lon, soc`` of ``out``: ``cars`` now, plugged cars credited with what
+    they charged so far (rate × time plugged, up to the target, not below zero); into
+    ``moving``, the indices (into ``cars``) of the cars driving to a charger, whose positions
+    the travel model knows. Returns how many those are."""
     n = cars.size
-    out = np.empty((3, n))
-    moving = np.empty(n, np.intp)
     m = 0
     for i in range(n):
         car = cars[i]
@@ -37,7 +36,7 @@ def candidates_now(cars, state, lat, lon, soc, charge_start_s, now_s, charging, 
             moving[m] = i
             m += 1
         out[2, i] = s
-    return out, moving[:m]
+    return m
 
 
 @_jit
@@ -52,15 +51,13 @@ def place_moving(lat, lon, soc, moving, now_lat, now_lon, miles, kwh_per_mi,
 
 
 @_jit
-def feasible(soc, pickup_mi, pickup_s, battery_kwh, kwh_per_mi, need_kwh,
-             max_pickup_s):  # pragma: no cover - compiled
-    """Cars whose spare energy after the pickup covers ``need_kwh`` and whose pickup takes at
-    most ``max_pickup_s`` (inf: no limit)."""
-    out = np.empty(soc.size, np.bool_)
+def feasible(soc, pickup_mi, pickup_s, battery_kwh, kwh_per_mi, need_kwh, max_pickup_s,
+             out):  # pragma: no cover - compiled
+    """Into ``out``: cars whose spare energy after the pickup covers ``need_kwh`` and whose
+    pickup takes at most ``max_pickup_s`` (inf: no limit)."""
     for i in range(soc.size):
         spare = soc[i] * battery_kwh - pickup_mi[i] * kwh_per_mi
         out[i] = spare >= need_kwh and pickup_s[i] <= max_pickup_s
-    return out
 
 
 @_jit

@@ -216,17 +216,22 @@ class Simulation:
         min_soc, and a pickup within matching.max_pickup_min."""
         f, d = self.fleet, self.demand
         need_kwh = (d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi + self._min_kwh
-        return kernels.feasible(soc, pickup_mi, pickup_s, f.battery_kwh, f.kwh_per_mi,
-                                float(need_kwh), self._max_pickup_s)
+        out = np.empty(soc.size, bool)
+        kernels.feasible(soc, pickup_mi, pickup_s, f.battery_kwh, f.kwh_per_mi, float(need_kwh),
+                         self._max_pickup_s, out)
+        return out
 
     def _positions_now(self, cars: np.ndarray):
         """Position and SoC of candidate cars now; cars driving to a charger are mid-leg, and
         charging cars hold what they charged so far (as interrupting them would credit)."""
         f = self.fleet
-        (lat, lon, soc), moving = kernels.candidates_now(
-            cars, f.state, f.lat, f.lon, f.soc, f.charge_start_s, float(self.env.now), CHARGING,
-            TO_CHARGER, f.charge_kw, self.charge_cfg.target_soc, f.battery_kwh)
-        if moving.size:
+        now, moving = np.empty((3, cars.size)), np.empty(cars.size, np.intp)
+        m = kernels.candidates_now(cars, f.state, f.lat, f.lon, f.soc, f.charge_start_s,
+                                   float(self.env.now), CHARGING, TO_CHARGER, f.charge_kw,
+                                   self.charge_cfg.target_soc, f.battery_kwh, now, moving)
+        lat, lon, soc = now
+        if m:
+            moving = moving[:m]
             now_lat, now_lon, miles = self.travel.where_many(cars[moving], f.leg)
             kernels.place_moving(lat, lon, soc, moving, now_lat, now_lon, miles, f.kwh_per_mi,
                                  f.battery_kwh)
@@ -475,7 +480,7 @@ class Simulation:
         f, ch = self.fleet, self.chargers
         while True:
             counts = np.bincount(f.state, minlength=6)
-            queued = sum(len(q) for q in ch.queue)
+            queued = sum(map(len, ch.queue))
             plugged = np.flatnonzero(f.state == CHARGING)
             soc_sum = f.soc.sum() + self._charged_kwh(plugged).sum() / f.battery_kwh
             self.rec.sample(time_s=self.env.now, cars_per_state=counts.tolist(),

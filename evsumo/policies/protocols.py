@@ -33,7 +33,9 @@ class Candidates(NamedTuple):
         estimates (cars at one station) in car order."""
         if k >= len(self.car):
             return np.lexsort((self.car, self.pickup_s))
-        return _nearest(self.pickup_s, self.car, k)
+        best = np.empty(k, np.intp)
+        _nearest(self.pickup_s, self.car, best)
+        return best
 
 
 @numba.njit(cache=True)
@@ -45,10 +47,11 @@ def _before(t, c, u, e):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _nearest(pickup_s, car, k):  # pragma: no cover - compiled
-    """The indices of the ``k`` (< n) smallest ``(pickup_s, car)`` pairs, in order: one pass
-    that keeps the best k by insertion (k is a request's d; most cars fail the first test)."""
-    best = np.empty(k, np.intp)
+def _nearest(pickup_s, car, best):  # pragma: no cover - compiled
+    """Into ``best``: the indices of its length k (< n) smallest ``(pickup_s, car)`` pairs, in
+    order; one pass that keeps the best k by insertion (k is a request's d; most cars fail the
+    first test). (An array handed back from compiled code costs more than allocating it here.)"""
+    k = best.size
     m = 0
     for i in range(pickup_s.size):
         t, c = pickup_s[i], car[i]
@@ -60,7 +63,6 @@ def _nearest(pickup_s, car, k):  # pragma: no cover - compiled
             j -= 1
         best[j] = i
         m = min(m + 1, k)
-    return best
 
 
 @runtime_checkable

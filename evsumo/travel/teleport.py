@@ -93,7 +93,9 @@ class TeleportTravel(TravelModel):
 
     def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None]
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        lat, lon, miles = _where_many(self._latest, cars, float(self.env.now))
+        out = np.empty((3, cars.size))
+        _where_many(self._latest, cars, float(self.env.now), out)
+        lat, lon, miles = out
         return lat, lon, miles
 
     def interrupt(self, leg: Leg) -> LegResult:
@@ -102,15 +104,13 @@ class TeleportTravel(TravelModel):
 
 
 @numba.njit(cache=True, error_model="numpy")   # numpy's division: inf / 0 is inf, no raise
-def _where_many(latest, cars, now_s):  # pragma: no cover - compiled
-    """Where ``cars`` are on their latest legs at ``now_s`` (a finished leg: at its end) and
-    the miles they drove: rows ``lat, lon, miles``, the per-car table interpolated as numpy
-    would (``start + share × delta``)."""
-    out = np.empty((3, cars.size))     # one array: handing each back to Python has a cost
+def _where_many(latest, cars, now_s, out):  # pragma: no cover - compiled
+    """Into rows ``lat, lon, miles`` of ``out``: where ``cars`` are on their latest legs at
+    ``now_s`` (a finished leg: at its end) and the miles they drove, the per-car table
+    interpolated as numpy would (``start + share × delta``)."""
     for i in range(cars.size):
         car = cars[i]
         share = min((now_s - latest[_START, car]) / latest[_S, car], 1.0)
         out[0, i] = latest[_LAT0, car] + share * latest[_DLAT, car]
         out[1, i] = latest[_LON0, car] + share * latest[_DLON, car]
         out[2, i] = latest[_ZERO, car] + share * latest[_MI, car]
-    return out

@@ -29,8 +29,9 @@ def haversine_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
             _haversine_pairs(lat0, lon0, lat1, lon1, out)
             return out
     arrays = np.broadcast_arrays(*(np.asarray(x, np.float64) for x in (lat0, lon0, lat1, lon1)))
+    lat0, lon0, lat1, lon1 = (a.ravel() for a in arrays)
     out = np.empty(arrays[0].shape)
-    _haversine_pairs(*(a.ravel() for a in arrays), out.reshape(-1))
+    _haversine_pairs(lat0, lon0, lat1, lon1, out.reshape(-1))
     return out
 
 

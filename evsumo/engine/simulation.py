@@ -21,6 +21,7 @@ import simpy
 
 from evsumo.domain.fleet import Chargers, Fleet
 from evsumo.domain.states import CarState, ChargerState, TripState
+from evsumo.engine import kernels
 from evsumo.engine.eta import charging_eta, matching_eta
 from evsumo.policies.charging import available_chargers
 from evsumo.policies.protocols import AvailableSet, Candidates, ChargerChoice, Selector, Threshold
@@ -98,9 +99,8 @@ class Simulation:
         self._charge_kw = np.array(fleet.charge_kw)
         self._target_soc = np.array(scenario.charging.target_soc)
         self._s_per_h, self._zero = np.array(3600.0), np.array(0.0)
-        self._states = [np.array(s, fleet.state.dtype) for s in range(len(CarState))]
         cap = scenario.matching.max_pickup_min
-        self._max_pickup_s = np.array(cap * 60.0) if cap > 0 else None
+        self._max_pickup_s = cap * 60.0 if cap > 0 else np.inf
         # charging.snapshot: cars this arrival's charging decision sent (matching sees them idle)
         self._sent_now: list[int] | None = [] if scenario.charging.snapshot else None
         # matching.eta / charging.eta = "network": re-rankers over the travel model's ETAs
@@ -116,16 +116,17 @@ class Simulation:
             self._to_place.add(car)
         else:
             self._to_place.discard(car)
-        self.rec.event(time_s=self.env.now, kind="car", state=STATE_NAMES[state], car=car,
-                       trip=trip, charger=charger, soc=f.soc[car], lat=f.lat[car], lon=f.lon[car])
+        # positional, in the event columns' order: keywords cost 30% more on ~2M events
+        self.rec.event(self.env.now, "car", STATE_NAMES[state], car, trip, charger, f.soc[car],
+                       f.lat[car], f.lon[car])
 
     def _trip_state(self, trip: int, state: TripState, car: int = -1, reason: str = "") -> None:
         self.rec.trip_state[trip] = state
         if reason:
             self.rec.trip_reason[trip] = reason
         d = self.demand
-        self.rec.event(time_s=self.env.now, kind="trip", state=TRIP_STATE_NAMES[state], car=car,
-                       trip=trip, lat=d.pickup_lat[trip], lon=d.pickup_lon[trip])
+        self.rec.event(self.env.now, "trip", TRIP_STATE_NAMES[state], car, trip, -1, np.nan,
+                       d.pickup_lat[trip], d.pickup_lon[trip])    # positional, as above
 
     def _charger_event(self, charger: int) -> None:
         c = self.chargers
@@ -199,7 +200,7 @@ class Simulation:
             if cars.size == 0:
                 self._trip_state(trip, TripState.UNAVAILABLE)
                 reason = "no_car"
-            elif self._max_pickup_s is not None and cand.pickup_s.min() > self._max_pickup_s:
+            elif cand.pickup_s.min() > self._max_pickup_s:
                 reason = "pickup_over_max"       # every available car (candidate) is too far
             else:
                 reason = "no_feasible_car"
@@ -214,26 +215,26 @@ class Simulation:
         """Cars that can serve ``trip``: enough energy for pickup + trip + reserve, keeping
         min_soc, and a pickup within matching.max_pickup_min."""
         f, d = self.fleet, self.demand
-        spare_kwh = soc * self._battery_kwh - pickup_mi * self._kwh_per_mi
         need_kwh = (d.trip_mi[trip] + d.reserve_mi[trip]) * f.kwh_per_mi + self._min_kwh
-        feasible = spare_kwh >= need_kwh
-        if self._max_pickup_s is not None:
-            feasible &= pickup_s <= self._max_pickup_s
-        return feasible
+        out = np.empty(soc.size, bool)
+        kernels.feasible(soc, pickup_mi, pickup_s, f.battery_kwh, f.kwh_per_mi, float(need_kwh),
+                         self._max_pickup_s, out)
+        return out
 
     def _positions_now(self, cars: np.ndarray):
         """Position and SoC of candidate cars now; cars driving to a charger are mid-leg, and
         charging cars hold what they charged so far (as interrupting them would credit)."""
         f = self.fleet
-        lat, lon, soc = f.lat[cars], f.lon[cars], f.soc[cars]
-        state = f.state[cars]
-        plugged = (state == self._states[CHARGING]).nonzero()[0]
-        if plugged.size:
-            soc[plugged] += self._charged_kwh(cars[plugged]) / self._battery_kwh
-        moving = (state == self._states[TO_CHARGER]).nonzero()[0]
-        if moving.size:
-            lat[moving], lon[moving], miles = self.travel.where_many(cars[moving], f.leg)
-            soc[moving] -= miles * self._kwh_per_mi / self._battery_kwh
+        now, moving = np.empty((3, cars.size)), np.empty(cars.size, np.intp)
+        m = kernels.candidates_now(cars, f.state, f.lat, f.lon, f.soc, f.charge_start_s,
+                                   float(self.env.now), CHARGING, TO_CHARGER, f.charge_kw,
+                                   self.charge_cfg.target_soc, f.battery_kwh, now, moving)
+        lat, lon, soc = now
+        if m:
+            moving = moving[:m]
+            now_lat, now_lon, miles = self.travel.where_many(cars[moving], f.leg)
+            kernels.place_moving(lat, lon, soc, moving, now_lat, now_lon, miles, f.kwh_per_mi,
+                                 f.battery_kwh)
         return lat, lon, soc
 
     def _charged_kwh(self, cars):
@@ -312,21 +313,17 @@ class Simulation:
         else:
             cars = np.flatnonzero(f.state == IDLE)
         self._charging_stale, self._last_c_t = False, c_t
-        soc = f.soc[cars]
-        keep = (soc <= c_t) & (soc < self._target_soc) & ~self._stranded[cars]
-        cars = cars[keep]
+        cars = kernels.cars_to_charge(cars, f.soc, self._stranded, c_t, cfg.target_soc)
         self._to_place = set(cars.tolist())   # cars leave it as they are sent
         if cars.size == 0:
             return
-        if cars.size > 1:
-            cars = cars[np.argsort(soc[keep], kind="stable")]   # the emptiest batteries first
         available = available_chargers(ch, cfg.alpha)
         per_car = cfg.alpha_check == "per_car"
         while cars.size and np.count_nonzero(available):   # count_nonzero: 3x cheaper than any
             # Choosing a station for more cars than there are free posts is mostly wasted work:
             # the rest are looked at again once these are placed.
-            take = int(min(cars.size, (ch.posts - ch.occupancy)[available].sum() + 1)
-                       if per_car else cars.size)
+            take = (min(cars.size, kernels.free_posts(ch.posts, ch.occupancy, available) + 1)
+                    if per_car else cars.size)
             batch, cars = cars[:take], cars[take:]
             if self._charge_eta is None:
                 choice = self.policies.charger_choice.choose(f.lat[batch], f.lon[batch], ch,
@@ -483,7 +480,7 @@ class Simulation:
         f, ch = self.fleet, self.chargers
         while True:
             counts = np.bincount(f.state, minlength=6)
-            queued = sum(len(q) for q in ch.queue)
+            queued = sum(map(len, ch.queue))
             plugged = np.flatnonzero(f.state == CHARGING)
             soc_sum = f.soc.sum() + self._charged_kwh(plugged).sum() / f.battery_kwh
             self.rec.sample(time_s=self.env.now, cars_per_state=counts.tolist(),

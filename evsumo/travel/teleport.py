@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import numba
 import numpy as np
 import simpy
 
@@ -13,7 +14,7 @@ from evsumo.region import Region
 from evsumo.travel.base import Leg, LegResult, TravelModel
 
 #: rows of the per-car table of the latest leg (for :meth:`TeleportTravel.where_many`): the
-#: position and miles now are ``[lat0, lon0, 0] + share × [dlat, dlon, miles]``, in one operation
+#: position and miles now are ``[lat0, lon0, 0] + share × [dlat, dlon, miles]``
 _START, _LAT0, _LON0, _ZERO, _DLAT, _DLON, _MI, _S = range(8)
 _ROWS = 8
 
@@ -42,6 +43,7 @@ class TeleportTravel(TravelModel):
         self._seconds_per_mi_0d = np.array(self._seconds_per_mi)
         self.env: simpy.Environment | None = None
         self._latest = np.zeros((_ROWS, 0))    # per car (column): its latest leg, for where_many
+        self._rows: list[np.ndarray] = []
 
     @property
     def ranking_minkowski_p(self) -> int:
@@ -72,11 +74,14 @@ class TeleportTravel(TravelModel):
             grown = np.zeros((_ROWS, max(2 * n, car + 1)))
             grown[:, :n] = self._latest
             self._latest = grown
+            self._rows = list(grown)   # row views: a scalar store each, cheaper than a column
         # a leg of no duration has ended at once: a start of -inf makes its share inf / 0 = inf
         # (no division-by-zero flag), which where_many caps at 1 like any finished leg
         start, span = (self.env.now, seconds) if seconds > 0 else (-np.inf, 0.0)
-        self._latest[:, car] = (start, origin[0], origin[1], 0.0, dest[0] - origin[0],
-                                dest[1] - origin[1], miles, span)
+        rows = self._rows
+        rows[_START][car], rows[_LAT0][car], rows[_LON0][car] = start, origin[0], origin[1]
+        rows[_DLAT][car], rows[_DLON][car] = dest[0] - origin[0], dest[1] - origin[1]
+        rows[_MI][car], rows[_S][car] = miles, span
         return Leg(car, kind, self.env.now, origin, dest, miles, seconds, done)
 
     def where(self, leg: Leg) -> LegResult:
@@ -88,11 +93,24 @@ class TeleportTravel(TravelModel):
 
     def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None]
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        t = self._latest.take(cars, axis=1)
-        share = np.minimum((self.env.now - t[_START]) / t[_S], 1.0)
-        lat, lon, miles = t[_LAT0:_ZERO + 1] + share * t[_DLAT:_MI + 1]
+        out = np.empty((3, cars.size))
+        _where_many(self._latest, cars, float(self.env.now), out)
+        lat, lon, miles = out
         return lat, lon, miles
 
     def interrupt(self, leg: Leg) -> LegResult:
         # a timeout cannot be cancelled; the engine stops waiting for it, which is enough
         return self.where(leg)
+
+
+@numba.njit(cache=True, error_model="numpy")   # numpy's division: inf / 0 is inf, no raise
+def _where_many(latest, cars, now_s, out):  # pragma: no cover - compiled
+    """Into rows ``lat, lon, miles`` of ``out``: where ``cars`` are on their latest legs at
+    ``now_s`` (a finished leg: at its end) and the miles they drove, the per-car table
+    interpolated as numpy would (``start + share × delta``)."""
+    for i in range(cars.size):
+        car = cars[i]
+        share = min((now_s - latest[_START, car]) / latest[_S, car], 1.0)
+        out[0, i] = latest[_LAT0, car] + share * latest[_DLAT, car]
+        out[1, i] = latest[_LON0, car] + share * latest[_DLON, car]
+        out[2, i] = latest[_ZERO, car] + share * latest[_MI, car]

@@ -3,7 +3,6 @@ the grid fixture, the profile file's validation, and a split that never leaks he
 
 from __future__ import annotations
 
-import math
 import warnings
 from datetime import datetime
 from pathlib import Path
@@ -15,7 +14,7 @@ import pytest
 from evsumo.calibration import spatial
 from evsumo.calibration.records import last_week, split_by_date
 from evsumo.calibration.replay import replay_trips
-from evsumo.calibration.spatial import CellModel, time_shares, trip_errors, update
+from evsumo.calibration.spatial import fit_routes, route_times
 from evsumo.errors import EvsumoError
 from evsumo.network.traffic import load_spatial_profile, spatial_path
 from evsumo.travel.sumo_speed import EdgeSpeedFactors, HourlySpeedFactor
@@ -24,73 +23,74 @@ from evsumo.travel.teleport import TeleportTravel
 # ---------------------------------------------------------------- fitting logic (no SUMO)
 
 
-def test_time_shares_follow_edge_times():
+def test_route_times_sum_free_flow_seconds_per_cell():
     edge_cell = np.array([0, 0, 1, -1])
-    edge_time = np.array([[10.0, 30.0, 60.0, 100.0], [10.0, 10.0, 20.0, 0.0]])
-    shares = time_shares([[0, 1, 2, 3], [0, 2], []], edge_cell, edge_time, [0, 1, 0], 2)
-    assert shares[0] == pytest.approx([0.2, 0.3])  # the cell-less edge takes its 50%
-    assert shares[1] == pytest.approx([1 / 3, 2 / 3])
-    assert shares[2] == pytest.approx([0.0, 0.0])
+    free_s = np.array([10.0, 30.0, 60.0, 100.0])
+    times = route_times([[0, 1, 2, 3], [0, 2], []], edge_cell, free_s, 2)
+    assert times[0] == pytest.approx([40.0, 60.0, 100.0])  # last column: edges of no cell
+    assert times[1] == pytest.approx([10.0, 60.0, 0.0])
+    assert times[2] == pytest.approx([0.0, 0.0, 0.0])
 
 
-def test_update_moves_the_slow_cell_and_keeps_the_exact_one():
-    model = CellModel.start([1.0] * 24, cells=2)
-    hours = np.full(200, 12)
-    shares = np.zeros((200, 2))
-    shares[:100, 0] = shares[100:, 1] = 1.0
-    errors = np.r_[np.full(100, math.log(2.0)), np.zeros(100)]  # cell 0: recorded 2x slower
-    new = update(model, shares, hours, errors, cell_prior=0.0, hour_prior=0.0, elasticity=1.0)
-    g = new.hour_group[12]
-    assert new.base[12] * new.factor[0, g] == pytest.approx(0.5)
-    assert new.base[12] * new.factor[1, g] == pytest.approx(1.0)
-    assert new.base[3] == 1.0 and np.all(new.factor[:, new.hour_group[3]] == 1.0)  # no trips
+def _synthetic(n: int, rng: np.random.Generator, cell_speed: tuple[float, float],
+               curb_s: float, hour: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Trips crossing two cells (free-flow seconds at random), their recorded durations made
+    by the model itself with 5% log-normal noise."""
+    times = np.column_stack([rng.uniform(50, 600, n), rng.uniform(50, 600, n), np.zeros(n)])
+    exact = curb_s + times[:, 0] / cell_speed[0] + times[:, 1] / cell_speed[1]
+    return times, np.full(n, hour), exact * np.exp(rng.normal(0, 0.05, n))
+
+
+def test_fit_recovers_the_cells_speeds_and_the_curb_time():
+    rng = np.random.default_rng(3)
+    times, hours, recorded = _synthetic(600, rng, (0.5, 0.8), 150.0)
+    model = fit_routes(times, hours, recorded, cell_prior=0.0, hour_prior=0.0)
+    g = model.hour_group[12]
+    assert model.base[12] * model.factor[0, g] == pytest.approx(0.5, rel=0.05)
+    assert model.base[12] * model.factor[1, g] == pytest.approx(0.8, rel=0.05)
+    assert model.curb_s == pytest.approx(150.0, rel=0.15)
+    with_curb = spatial.mdape(model.durations(times, hours), recorded)
+    assert with_curb < 5.0  # the noise: MdAPE of 5% log-normal errors is ~3.4%
+    without = fit_routes(times, hours, recorded, curb=False, cell_prior=0.0, hour_prior=0.0)
+    assert without.curb_s == 0.0
+    assert spatial.mdape(without.durations(times, hours), recorded) > 1.2 * with_curb
+
+
+def test_outliers_barely_move_the_fit():
+    rng = np.random.default_rng(4)
+    times, hours, recorded = _synthetic(600, rng, (0.6, 0.6), 100.0)
+    spoiled = recorded.copy()
+    spoiled[:30] *= 10.0  # 5% of trips recorded 10x too long (meter left running)
+    clean = fit_routes(times, hours, recorded, cell_prior=0.0, hour_prior=0.0)
+    robust = fit_routes(times, hours, spoiled, cell_prior=0.0, hour_prior=0.0)
+    assert robust.durations(times, hours) == pytest.approx(clean.durations(times, hours),
+                                                           rel=0.05)
 
 
 def test_shrinkage_moves_a_sparse_cell_less():
-    model = CellModel.start([1.0] * 24, cells=3)
+    rng = np.random.default_rng(5)
     n = 1000
-    shares = np.zeros((n, 3))
-    shares[:500, 0] = 1.0       # dense cell, recorded slower
-    shares[500:995, 2] = 1.0    # dense cell, exact
-    shares[995:, 1] = 1.0       # 5 trips: sparse cell, as slow as the dense one
-    errors = np.zeros(n)
-    errors[:500] = errors[995:] = math.log(1.5)
-    new = update(model, shares, np.full(n, 8), errors, cell_prior=10.0, hour_prior=0.0)
-    g = new.hour_group[8]
-    assert new.factor[0, g] < new.factor[1, g] < 1.0 < new.factor[2, g]
+    times = np.zeros((n, 4))
+    times[:500, 0] = rng.uniform(100, 600, 500)      # dense cell, recorded slower
+    times[500:995, 2] = rng.uniform(100, 600, 495)   # dense cell, exact
+    times[995:, 1] = rng.uniform(100, 600, 5)        # 5 trips: sparse, as slow as cell 0
+    recorded = times.sum(axis=1) * np.where(times[:, 2] > 0, 1.0, 1.5)
+    model = fit_routes(times, np.full(n, 8), recorded, cell_prior=10.0, hour_prior=0.0,
+                       curb=False)
+    g = model.hour_group[8]
+    assert model.factor[0, g] < model.factor[1, g] < model.factor[2, g]
 
 
-def test_rounds_do_not_wear_the_shrinkage_away():
-    """A residual that persists (the cell's factor does not change the error) must not push a
-    sparse cell to the bounds over many rounds."""
-    n = 1005
-    shares = np.zeros((n, 2))
-    shares[:1000, 0] = 1.0
-    shares[1000:, 1] = 1.0  # 5 trips
-    errors = np.zeros(n)
-    errors[1000:] = math.log(1.5)
-    model = CellModel.start([1.0] * 24, cells=2)
-    factors = []
-    for _ in range(40):
-        model = update(model, shares, np.full(n, 12), errors, cell_prior=10.0, hour_prior=0.0)
-        factors.append(model.factor[1, model.hour_group[12]])
-    assert 0.5 < factors[-1] < 1.0 and factors[-1] == pytest.approx(factors[19], rel=1e-3)
-
-
-def test_hour_without_trips_shrinks_to_its_group():
-    model = CellModel.start([1.0] * 24, cells=1)
-    errors = np.r_[np.full(50, math.log(1.2)), np.zeros(50)]  # hour 17 slow, 18 exact
-    hours = np.r_[np.full(50, 17), np.full(50, 18)]
-    new = update(model, np.zeros((100, 1)), hours, errors, hour_prior=20.0)
-    # 16 has no trips: its group's (16-19) mean; 17 and 18 are shrunk towards it
-    assert new.base[17] < new.base[16] < new.base[18] < 1.0
-    assert new.base[16] == pytest.approx(new.base[19])
-    assert new.base[3] == 1.0
-
-
-def test_errors_are_clipped():
-    e = trip_errors(np.array([10.0, 100.0, 100.0]), np.array([1000.0, 50.0, 100.0]))
-    assert e == pytest.approx([-math.log(4), math.log(2), 0.0])
+def test_hour_without_trips_takes_its_groups_speed():
+    rng = np.random.default_rng(6)
+    times, h17, rec17 = _synthetic(100, rng, (0.5, 0.5), 0.0, hour=17)
+    times18, h18, rec18 = _synthetic(100, rng, (0.7, 0.7), 0.0, hour=18)
+    model = fit_routes(np.r_[times, times18], np.r_[h17, h18], np.r_[rec17, rec18],
+                       cell_prior=1e6, hour_prior=20.0, curb=False)
+    # 16 and 19 have no trips: their group's (16-19) mean; 17 and 18 are shrunk towards it
+    assert model.base[17] < model.base[16] < model.base[18]
+    assert model.base[16] == pytest.approx(model.base[19])
+    assert 0.5 < model.base[17] and model.base[18] < 0.7
 
 
 def test_split_by_date_is_disjoint_and_complete():
@@ -291,3 +291,48 @@ def test_routing_sees_each_edges_factor():
     f = EdgeSpeedFactors({"w": 0, "e": 1}, base, [[0.4] * 5, [2.0] * 5], spatial.HOUR_GROUPS)
     assert f.edge_factors(["w", "e", "other"], 8 * 3600.0) == pytest.approx([0.2, 1.0, 0.5])
     assert HourlySpeedFactor(base).edge_factors(["w"], 8 * 3600.0) == 0.5
+
+
+@pytest.mark.sumo
+def test_curb_time_ends_every_trip_leg_later(grid: Path):
+    trips = _grid_trips(grid)
+    cells = _west_cells(grid)
+    est = TeleportTravel()
+
+    def factors(curb_s: float) -> EdgeSpeedFactors:
+        return EdgeSpeedFactors(cells, [1.0] * 24, [[1.0] * 5, [1.0] * 5], spatial.HOUR_GROUPS,
+                                sumo_args=spatial.SUMO_ARGS, curb_s=curb_s)
+
+    plain = replay_trips(grid, trips, est, speed_factor=factors(0.0)).trips
+    curbed = replay_trips(grid, trips, est, speed_factor=factors(120.0)).trips
+    assert plain["ok"].all() and curbed["ok"].all()
+    assert (curbed["sim_s"] - plain["sim_s"]).to_numpy() == pytest.approx(120.0)
+    assert curbed["sim_mi"].to_numpy() == pytest.approx(plain["sim_mi"].to_numpy())
+
+
+def test_profile_sumo_args_reach_sumo_and_the_scenario_wins(grid: Path):
+    from evsumo.travel.sumo import SumoTravel
+
+    f = EdgeSpeedFactors({}, [1.0] * 24, [[1.0] * 5], spatial.HOUR_GROUPS,
+                         sumo_args=spatial.SUMO_ARGS)
+    assert SumoTravel(grid, TeleportTravel(), speed_factor=f).extra_args == spatial.SUMO_ARGS
+    mine = SumoTravel(grid, TeleportTravel(), speed_factor=f,
+                      extra_args=("--meso-junction-control", "true"))
+    assert mine.extra_args == ("--default.speeddev", "0", "--meso-junction-control", "true")
+
+
+def test_profile_file_carries_curb_time_and_sumo_args(tmp_path: Path, grid: Path):
+    from evsumo.network.build import file_sha256
+
+    path = spatial_path("g", tmp_path)
+    _write_profile(path, file_sha256(grid))
+    path.write_text('curb_s = 95.5\nsumo_args = ["--meso-junction-control", "false"]\n'
+                    + path.read_text())
+    profile = load_spatial_profile("g", grid, tmp_path)
+    assert profile.curb_s == 95.5 and profile.sumo_args == ("--meso-junction-control", "false")
+    f = EdgeSpeedFactors.from_profile(profile)
+    assert f.curb_s == 95.5 and f.sumo_args == profile.sumo_args
+    assert "curb time 96 s" in profile.describe()
+    path.write_text("curb_s = -1\n" + path.read_text().split("\n", 1)[1])
+    with pytest.raises(EvsumoError, match="curb_s"):
+        load_spatial_profile("g", grid, tmp_path)

@@ -1,11 +1,14 @@
 """Held-out travel-time error of teleport, SUMO with the hourly profile and SUMO spatial.
 
-    PYTHONPATH=. python tools/heldout_error.py                 # both held-out splits
+    PYTHONPATH=. python tools/heldout_error.py                 # the three held-out splits
+    PYTHONPATH=. python tools/heldout_error.py --train --skip-before --spatial FILE
     PYTHONPATH=. python tools/heldout_error.py --other-max 1000 --csv errors.csv
 
 Needs EVSUMO_DATA and the network ``--net`` (default manhattan) with its
 ``networks/NAME/traffic.toml`` (hourly, "before") and ``traffic_spatial.toml`` (spatial, "after";
-its row is left out when the file is absent). Held-out splits (``evsumo.calibration.records``):
+its row is left out when the file is absent; ``--spatial FILE`` scores another such file, made
+for the same network; ``--skip-before`` leaves the hourly profile out). Held-out splits
+(``evsumo.calibration.records``):
 the 2025-02 sample's trips picked up from ``--holdout-from`` on (default its last week, the
 rows ``evsumo net calibrate-spatial`` leaves out by default), and the Manhattan trips of another
 year's sample (``--other``; ``--other-max`` of them at random, seeded). Every trip is replayed in
@@ -13,7 +16,13 @@ SUMO meso once per profile (``evsumo.calibration.replay``: recorded pick-up time
 at random points of the zones, seed ``--seed``); the teleport model is Haversine × 1.38 at 11.21
 mph on the same snapped points; all models are scored on the trips every SUMO replay drove.
 
-Reference rows (no SUMO): "recorded distance / hour speed" is the recorded distance at the
+``--train`` also scores the training split (the rows the fits saw), first.
+
+Reference rows (no SUMO): "teleport, fitted like SUMO" is the teleport estimate with a factor
+per local hour and the curb time fitted to the training split exactly as the spatial
+calibration fits SUMO's routes (``evsumo.calibration.spatial.fit_routes``, no cells): what the
+spatial profile's hourly factors and curb time would give the teleport model, so the rest of
+SUMO's gain is the network's; "recorded distance / hour speed" is the recorded distance at the
 training split's median speed of the hour, what a model with perfect distances but one speed per
 hour scores; "log-linear on Haversine" is a least-squares fit of log duration on log Haversine
 miles, hour and zone dummies on the training split, the best a point-to-point model of the noisy
@@ -94,10 +103,10 @@ def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(REPO))
     from evsumo.calibration.records import last_week, load_records, split_by_date
     from evsumo.calibration.replay import replay_trips
-    from evsumo.calibration.spatial import HOUR_GROUP_NAMES, HOUR_GROUPS
+    from evsumo.calibration.spatial import HOUR_GROUP_NAMES, HOUR_GROUPS, fit_routes
     from evsumo.geo import haversine_mi
     from evsumo.network.build import resolve_net
-    from evsumo.network.traffic import load_profile, load_spatial_profile
+    from evsumo.network.traffic import load_profile, load_spatial_profile, read_spatial_profile
     from evsumo.travel.sumo_speed import EdgeSpeedFactors, HourlySpeedFactor
     from evsumo.travel.teleport import TeleportTravel
 
@@ -116,21 +125,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--routing", default="", help="sumo.routing of the replays (default: "
                     "SumoTravel's; the docs' figures: astar)")
+    ap.add_argument("--train", action="store_true", help="also score the training split")
+    ap.add_argument("--spatial", type=Path, help="a spatial profile file to score instead of "
+                    "the network's traffic_spatial.toml")
+    ap.add_argument("--skip-before", action="store_true",
+                    help="leave out SUMO with the hourly profile")
     ap.add_argument("--csv", type=Path, help="also write every table row here")
     args = ap.parse_args(argv)
     data = Path(os.environ["EVSUMO_DATA"])
     zones_dir = data / "tlc" / "taxi_zones"
     net = resolve_net(args.net, data)
     hourly = load_profile(args.net, net)
-    spatial = load_spatial_profile(args.net, net)
-    if hourly is None:
+    spatial = (read_spatial_profile(args.spatial, net, args.net) if args.spatial
+               else load_spatial_profile(args.net, net))
+    if hourly is None and not args.skip_before:
         raise SystemExit(f"no hourly profile for {args.net}: run `evsumo net calibrate-traffic`")
     estimator = TeleportTravel("haversine", 1.38, 11.21)
     records = load_records(data / args.sample, zones_dir, seed=args.seed)
     cut = pd.Timestamp(args.holdout_from).to_pydatetime() if args.holdout_from \
         else last_week(records)
     train, week = split_by_date(records, cut)
-    splits = {f"{Path(args.sample).name} from {cut:%Y-%m-%d}": week}
+    splits = {f"{Path(args.sample).name} before {cut:%Y-%m-%d} (training)": train} \
+        if args.train else {}
+    splits[f"{Path(args.sample).name} from {cut:%Y-%m-%d}"] = week
     if args.other:
         other = load_records(data / args.other, zones_dir, seed=args.seed)
         if len(other) > args.other_max:
@@ -144,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     redraw = {}
     if args.noise_floor:
         again = load_records(data / args.sample, zones_dir, seed=args.seed + 1)
-        redraw[next(iter(splits))] = again[again["pickup"] >= pd.Timestamp(cut)]
+        redraw[f"{Path(args.sample).name} from {cut:%Y-%m-%d}"] = again[
+            again["pickup"] >= pd.Timestamp(cut)]
         if args.other:
             other2 = load_records(data / args.other, zones_dir, seed=args.seed + 1)
             redraw[Path(args.other).name] = other2.loc[other.index]
@@ -155,10 +173,20 @@ def main(argv: list[str] | None = None) -> int:
 
     train_mph = (train["trip_distance_mi"] / (train["trip_duration_s"] / 3600)).groupby(
         train["hour"]).median()
-    profiles = {"SUMO hourly (before)": HourlySpeedFactor(hourly.speed_factor)}
+    # the teleport estimate with an hourly factor and a curb time fitted as SUMO's routes are
+    tele_train = estimator.estimate(train["pickup_lat"].to_numpy(), train["pickup_lon"].to_numpy(),
+                                    train["dropoff_lat"].to_numpy(),
+                                    train["dropoff_lon"].to_numpy())[1]
+    tele_fit = fit_routes(tele_train[:, None], train["hour"].to_numpy(int),
+                          train["trip_duration_s"].to_numpy(float))
+    profiles = {} if args.skip_before else {
+        "SUMO hourly (before)": HourlySpeedFactor(hourly.speed_factor)}
     if spatial is not None:
         profiles["SUMO spatial (after)"] = EdgeSpeedFactors.from_profile(spatial)
-    print(f"network {net.name}; hourly: {hourly.path.name} ({hourly.describe()})")
+    if not profiles:
+        raise SystemExit("nothing to score: no spatial profile and --skip-before")
+    if hourly is not None and not args.skip_before:
+        print(f"network {net.name}; hourly: {hourly.path.name} ({hourly.describe()})")
     if spatial is not None:
         print(f"spatial: {spatial.path.name} ({spatial.describe()})")
     out = []
@@ -185,6 +213,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r.cpu_s:.0f} s CPU", flush=True)
             frame["redraw_s"], frame["redraw_mi"] = r.trips["sim_s"], r.trips["sim_mi"]
             ok &= r.trips["ok"].to_numpy() & (r.trips["sim_s"] > 0).to_numpy()
+        frame["ref_tele_fit_s"] = tele_fit.durations(frame["tele_s"].to_numpy()[:, None],
+                                                     frame["hour"].to_numpy(int))
         frame["ref_dist_s"] = (frame["trip_distance_mi"]
                                / train_mph.reindex(frame["hour"]).to_numpy() * 3600)
         frame["ref_loglin_s"] = loglinear(train, frame, hav)
@@ -195,6 +225,8 @@ def main(argv: list[str] | None = None) -> int:
                                    labels=["0.1-1", "1-2", "2-3", "3-5", ">=5"])
         models = {"teleport (Haversine x 1.38 / 11.21 mph)": ("tele_s", "tele_mi"),
                   **{name: (f"m{k}_s", f"m{k}_mi") for k, name in enumerate(profiles)},
+                  "reference: teleport, fitted like SUMO (hour factor, curb "
+                  f"{tele_fit.curb_s:.0f} s)": ("ref_tele_fit_s", None),
                   "reference: recorded distance / hour speed": ("ref_dist_s", None),
                   "reference: log-linear on Haversine": ("ref_loglin_s", None)}
         last = len(profiles) - 1  # diagnostic: the last profile's speed on recorded miles

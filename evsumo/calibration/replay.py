@@ -47,15 +47,18 @@ def replay_trips(net_file: Path, trips: pd.DataFrame, estimator: TeleportTravel,
                  speed_factor: HourlySpeedFactor | EdgeSpeedFactors | None = None,
                  background: BackgroundTraffic | None = None, seed: int = 1,
                  step_s: float = 5.0, mode: str = "meso", routing: str | None = None,
+                 extra_args: tuple[str, ...] = (),
                  log: Callable[[str], None] | None = None) -> Replay:
     """Drive every trip of ``trips`` (pickup/dropoff lat/lon, ``depart_s`` = seconds after
     local midnight) in one SUMO run; trips with an end off the network get ``ok`` False.
-    ``routing``: ``sumo.routing`` (None: SumoTravel's default)."""
+    ``routing``: ``sumo.routing`` (None: SumoTravel's default); ``extra_args``: SUMO options
+    (``sumo.extra_args``)."""
     started, cpu0 = time.perf_counter(), time.process_time()
     say = log or (lambda _msg: None)
     chosen: dict[str, Any] = {"routing": routing} if routing else {}
     travel = SumoTravel(net_file, estimator, mode=mode, step_s=step_s, seed=seed,
-                        background=background, speed_factor=speed_factor, **chosen)
+                        background=background, speed_factor=speed_factor,
+                        extra_args=tuple(extra_args), **chosen)
     env = simpy.Environment()
     travel.start(env, None)
     n = len(trips)

@@ -1,28 +1,34 @@
-"""Spatial traffic calibration: a speed factor per road class × area × hour group, fitted with
-SUMO in the loop to recorded TLC trip durations.
+"""Spatial traffic calibration: a speed factor per local hour and per cell (road class × area)
+and hour group, plus a curb time per trip, fitted with SUMO in the loop to recorded TLC trip
+durations.
 
 The model (:class:`CellModel`): edge *e* at local hour *h* drives at its network speed ×
 ``base[h]`` × ``factor[cell(e), group(h)]``, where a cell is a road-class group
 (:data:`CLASS_GROUPS`: trunk, primary, secondary, minor) in an area (groups of Manhattan taxi
-zones, :func:`zone_areas`), and the hour groups are :data:`HOUR_GROUPS`.
+zones, :func:`zone_areas`), and the hour groups are :data:`HOUR_GROUPS`; every trip leg ends
+with ``curb_s`` seconds at the drop-off (the TLC meter runs while the passenger boards and
+pays: ~2-3 min of every recorded trip does not grow with its distance). SUMO runs meso
+**without junction control** and with no spread of the vehicles' speed factors
+(:data:`SUMO_ARGS`), so a trip's time is its route's edge lengths over their speeds: meso's
+junction model adds a wait per junction that is noise against the records (held-out duration
+MdAPE 35.5% with it, 27.0% without, after the same fit; docs/compare.md).
 :class:`~evsumo.travel.sumo_speed.EdgeSpeedFactors` applies it through ``edge.setMaxSpeed``.
 
 The fit (:func:`calibrate_spatial`), on the **training** rows only
 (:mod:`evsumo.calibration.records`; the held-out rows are never loaded into it):
 
-1. start from the hourly profile's factors (``traffic.toml``; 1 without one), cells at 1;
-2. replay the training trips in SUMO (:mod:`evsumo.calibration.replay`); each trip's
-   log(recorded / simulated duration), clipped to ±ln 4, is its error;
-3. hours: ``base[h]`` moves by the hour's mean error, shrunk towards its hour group's mean
-   (``hour_prior`` trips' weight) — this alone turns the speed calibration into a duration one;
-4. cells (:func:`update`): the trip's error left after its hour's mean is attributed to the
-   cells its route crossed by **time share** (edge length / current edge speed); a cell's log
-   factor moves by the share-weighted mean of those residuals, and the new level is shrunk
-   towards 0 (= the hour's factor) by ``W / (W + cell_prior)``, ``W`` = the cell's summed
-   time share (trips' weight), so a sparse cell stays near its hour's factor however many
-   rounds run; steps are divided by the duration-factor elasticity (:data:`ELASTICITY`:
-   junction waits do not scale with speed);
-5. repeat for ``iterations`` replays; the model with the lowest training MdAPE (or the last,
+1. replay the training trips in SUMO (:mod:`evsumo.calibration.replay`) with all factors 1 and
+   no curb time;
+2. per trip, the free-flow seconds its route spends in each cell (:func:`route_times`), scaled
+   so that at the replayed model's speeds they add up to the time SUMO took (meso adds ~18% on
+   Manhattan: its step grid, partial first and last edges); with the model's speeds a trip
+   then takes ``curb_s + sum over cells of seconds / (base × factor)``;
+3. :func:`fit_routes`: least squares of log(modelled / recorded duration), robust (soft L1),
+   over the log factors and the curb time, with the cells' log factors shrunk towards 0 by
+   ``cell_prior`` trips' weight and each hour's towards its hour group's mean by
+   ``hour_prior``;
+4. replay with the fitted model (routes follow the new speeds), fit again on the new routes,
+   for ``iterations`` replays; the model with the lowest training MdAPE (or the last,
    ``keep="last"``) is written to ``networks/NAME/traffic_spatial.toml`` with the network's
    SHA-256.
 """
@@ -49,26 +55,31 @@ CLASS_NAMES = ("trunk", "primary", "secondary", "minor")
 #: hour group of each local hour: night 0-5, morning 6-9, midday 10-15, peak 16-19, evening 20-23.
 HOUR_GROUPS = (0,) * 6 + (1,) * 4 + (2,) * 6 + (3,) * 4 + (4,) * 4
 HOUR_GROUP_NAMES = ("00-05", "06-09", "10-15", "16-19", "20-23")
-#: d ln(duration) / d ln(1 / speed factor) of meso trips (speed ~ factor^0.65, docs/sumo.md §6).
-ELASTICITY = 0.65
-#: errors beyond a factor of 4 either way count as that (10-second "trips" in the records).
-MAX_LOG_ERROR = math.log(4.0)
+#: SUMO options of the fitted model: meso without junction waits, every vehicle at its type's
+#: mean speed factor (a trip's time is then its route's length over the edges' speeds).
+SUMO_ARGS = ("--meso-junction-control", "false", "--default.speeddev", "0")
 #: no factor goes beyond these bounds.
 FACTOR_RANGE = (0.2, 3.0)
+#: the curb time stays within these seconds.
+CURB_RANGE_S = (0.0, 900.0)
+#: scale of the robust loss (log duration): errors beyond ~10% count about linearly.
+LOSS_SCALE = 0.1
 
 
 @dataclass
 class CellModel:
-    """Speed factors: ``base`` per local hour (24), ``factor[cell, hour group]``."""
+    """Speed factors: ``base`` per local hour (24), ``factor[cell, hour group]``; ``curb_s``
+    seconds added to every trip."""
 
     base: np.ndarray
     factor: np.ndarray
     hour_group: np.ndarray = field(default_factory=lambda: np.array(HOUR_GROUPS))
+    curb_s: float = 0.0
 
     @classmethod
     def start(cls, base: Sequence[float], cells: int,
               hour_group: Sequence[int] = HOUR_GROUPS) -> CellModel:
-        """The hourly ``base`` with every cell at 1."""
+        """The hourly ``base`` with every cell at 1 and no curb time."""
         groups = np.asarray(hour_group, int)
         return cls(np.asarray(base, float).copy(), np.ones((cells, groups.max() + 1)), groups)
 
@@ -78,72 +89,86 @@ class CellModel:
                                                   self.hour_group[hours]], 1.0)
         return self.base[hours] * cell_f
 
+    def durations(self, times: np.ndarray, hours: np.ndarray) -> np.ndarray:
+        """Modelled trip durations (s) from :func:`route_times` ``times`` at local ``hours``."""
+        hours = np.asarray(hours, int)
+        speed = np.column_stack([self.factor[:, self.hour_group[hours]].T,
+                                 np.ones(len(hours))]) * self.base[hours, None]
+        return self.curb_s + (times / speed).sum(axis=1)
+
 
 def class_group(edge_type: str) -> int:
     """Index in :data:`CLASS_NAMES` of an edge type."""
     return CLASS_NAMES.index(CLASS_GROUPS.get(edge_type, "minor"))
 
 
-def time_shares(routes: Sequence[Sequence[int]], edge_cell: np.ndarray, edge_time: np.ndarray,
-                rows: Sequence[int], cells: int) -> np.ndarray:
-    """Trips × cells: the share of each trip's route time spent in each cell.
-
-    ``routes`` are edge indices; trip *i*'s edges take ``edge_time[rows[i]]`` (one row of edge
-    times per local hour, say); edges with cell -1 count for no cell.
-    """
-    out = np.zeros((len(routes), cells))
+def route_times(routes: Sequence[Sequence[int]], edge_cell: np.ndarray, free_s: np.ndarray,
+                cells: int) -> np.ndarray:
+    """Trips × (cells + 1): the free-flow seconds (``free_s`` per edge) each trip's route
+    (edge indices) spends in each cell; the last column holds the edges of no cell (-1)."""
+    out = np.zeros((len(routes), cells + 1))
+    column = np.where(edge_cell >= 0, edge_cell, cells)
     for i, route in enumerate(routes):
-        if not len(route):
-            continue
-        idx = np.asarray(route, int)
-        t = edge_time[rows[i]][idx]
-        total = t.sum()
-        if total <= 0:
-            continue
-        c = edge_cell[idx]
-        keep = c >= 0
-        np.add.at(out[i], c[keep], t[keep] / total)
+        if len(route):
+            idx = np.asarray(route, int)
+            np.add.at(out[i], column[idx], free_s[idx])
     return out
 
 
-def trip_errors(recorded_s: np.ndarray, simulated_s: np.ndarray) -> np.ndarray:
-    """log(recorded / simulated), clipped to ±:data:`MAX_LOG_ERROR`."""
-    return np.clip(np.log(recorded_s / simulated_s), -MAX_LOG_ERROR, MAX_LOG_ERROR)
+def fit_routes(times: np.ndarray, hours: np.ndarray, recorded_s: np.ndarray, *,
+               hour_group: Sequence[int] = HOUR_GROUPS, cell_prior: float = 10.0,
+               hour_prior: float = 20.0, curb: bool = True) -> CellModel:
+    """The factors and curb time that best explain ``recorded_s`` on the routes' ``times``
+    (:func:`route_times`) at local ``hours``: robust least squares in log duration (see the
+    module doc); ``curb=False`` keeps the curb time at 0."""
+    from scipy.optimize import least_squares
 
-
-def update(model: CellModel, shares: np.ndarray, hours: np.ndarray, errors: np.ndarray, *,
-           cell_prior: float = 10.0, hour_prior: float = 20.0,
-           elasticity: float = ELASTICITY) -> CellModel:
-    """One multiplicative step of the hourly and cell factors from the trips' ``errors``
-    (log recorded / simulated), with shrinkage (see module doc). Returns a new model."""
+    groups = np.asarray(hour_group, int)
+    n_groups, n_cells = groups.max() + 1, times.shape[1] - 1
     hours = np.asarray(hours, int)
-    groups = model.hour_group[hours]
-    n_groups = model.factor.shape[1]
-    group_mean = np.zeros(n_groups)
-    for g in range(n_groups):
-        sel = groups == g
-        group_mean[g] = errors[sel].mean() if sel.any() else 0.0
-    hour_mean = np.zeros(24)
-    for h in range(24):
-        sel = hours == h
-        g = model.hour_group[h]
-        weight = sel.sum() + hour_prior
-        hour_mean[h] = ((errors[sel].sum() + hour_prior * group_mean[g]) / weight
-                        if weight > 0 else 0.0)
-    residual = errors - hour_mean[hours]
+    g_of_trip = groups[hours]
+    target = np.log(recorded_s)
+    trips = np.arange(len(hours))
+    in_group = groups[None, :] == np.arange(n_groups)[:, None]  # group x hour
+    n_a, n_b = 24, n_cells * n_groups
+
+    def split(p: np.ndarray):
+        return p[:n_a], p[n_a:n_a + n_b].reshape(n_cells, n_groups), p[-1]
+
+    def parts(p: np.ndarray):
+        a, b, c = split(p)
+        log_speed = a[hours, None] + np.column_stack([b[:, g_of_trip].T, np.zeros(len(hours))])
+        drive = times * np.exp(-log_speed)  # seconds per cell at the model's speeds
+        return a, b, c, drive, c + drive.sum(axis=1)
+
+    def residuals(p: np.ndarray) -> np.ndarray:
+        a, b, c, _, pred = parts(p)
+        hour_dev = a - (in_group @ a / in_group.sum(axis=1))[groups]
+        return np.concatenate([np.log(pred) - target, cell_prior * b.ravel(),
+                               hour_prior * hour_dev])
+
+    def jacobian(p: np.ndarray) -> np.ndarray:
+        _, _, _, drive, pred = parts(p)
+        jac = np.zeros((len(hours) + n_b + n_a, n_a + n_b + 1))
+        jac[trips, hours] = -drive.sum(axis=1) / pred
+        cols = n_a + np.arange(n_cells)[None, :] * n_groups + g_of_trip[:, None]
+        jac[trips[:, None], cols] = -drive[:, :n_cells] / pred[:, None]
+        jac[trips, -1] = 1.0 / pred
+        jac[len(hours) + np.arange(n_b), n_a + np.arange(n_b)] = cell_prior
+        mean = (in_group / in_group.sum(axis=1, keepdims=True))[groups]  # hour x hour
+        jac[len(hours) + n_b:, :n_a] = hour_prior * (np.eye(n_a) - mean)
+        return jac
+
     lo, hi = FACTOR_RANGE
-    base = np.clip(model.base * np.exp(-hour_mean / elasticity), lo, hi)
-    factor = model.factor.copy()
-    for g in range(n_groups):
-        sel = groups == g
-        weight = shares[sel].sum(axis=0)
-        total = (shares[sel] * residual[sel, None]).sum(axis=0)
-        raw = np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
-        level = np.log(factor[:, g]) - raw / elasticity
-        keep = np.divide(weight, weight + cell_prior, out=np.zeros_like(weight),
-                         where=weight + cell_prior > 0)
-        factor[:, g] = np.exp(keep * level)  # the level, not the step, is shrunk
-    return CellModel(base, np.clip(factor, lo, hi), model.hour_group.copy())
+    start = np.zeros(n_a + n_b + 1)
+    lower = np.r_[np.full(n_a + n_b, math.log(lo)), CURB_RANGE_S[0]]
+    upper = np.r_[np.full(n_a + n_b, math.log(hi)), CURB_RANGE_S[1] if curb else 1e-9]
+    start[-1] = min(60.0, upper[-1])
+    start[:n_a] = np.clip(np.median(np.log(times.sum(axis=1) / recorded_s)), lower[0], upper[0])
+    fit = least_squares(residuals, start, jac=jacobian, bounds=(lower, upper), loss="soft_l1",
+                        f_scale=LOSS_SCALE, x_scale="jac")
+    a, b, c = split(fit.x)
+    return CellModel(np.exp(a), np.exp(b), groups.copy(), float(c) if curb else 0.0)
 
 
 def mdape(model_s: np.ndarray, recorded_s: np.ndarray) -> float:
@@ -252,7 +277,8 @@ def _write(path: Path, name: str, net_file: Path, trips_file: Path, holdout_from
     lines = [
         "# Speed factors per local hour and per cell (road class x area) and hour group, fitted",
         "# by `evsumo net calibrate-spatial` to recorded TLC durations (training split only).",
-        "# Edge speed at local hour h = network speed x base_factor[h] x factor[cell][group[h]].",
+        "# Edge speed at local hour h = network speed x base_factor[h] x factor[cell][group[h]];",
+        "# every trip leg ends with curb_s seconds at the drop-off; SUMO runs with sumo_args.",
         f'network = "{name}"',
         f'net_file = "{net_file.name}"',
         f'net_sha256 = "{file_sha256(net_file)}"',
@@ -262,6 +288,8 @@ def _write(path: Path, name: str, net_file: Path, trips_file: Path, holdout_from
         f"hour_group = {arr(model.hour_group, '{:d}')}",
         f"hour_group_names = [{', '.join(repr(n) for n in HOUR_GROUP_NAMES)}]".replace("'", '"'),
         f"base_factor = {arr(model.base)}",
+        f"curb_s = {model.curb_s:.1f}",
+        "sumo_args = [" + ", ".join(f'"{a}"' for a in SUMO_ARGS) + "]",
         "",
         "[fit]  # per replay of the training trips",
         *(f"{col} = {arr(history[col], '{:g}')}" for col in history.columns),
@@ -270,7 +298,7 @@ def _write(path: Path, name: str, net_file: Path, trips_file: Path, holdout_from
         *(f'"{a}" = {arr(z, "{:d}")}' for a, z in sorted(area_zones.items())),
         "",
         "[cells]  # factor: one row per cell, one value per hour group; weight: training "
-        "trips' time share",
+        "trips whose route crosses the cell",
         f"name = [{', '.join(chr(34) + n + chr(34) for n in cells.names)}]",
         "factor = [" + ", ".join(arr(row) for row in model.factor) + "]",
         "weight = [" + ", ".join(arr(row, "{:.2f}") for row in weight) + "]",
@@ -292,24 +320,25 @@ def edge_speed_factors(model: CellModel, cells: NetworkCells):
     edge_cell = {e: int(c) for e, c in zip(cells.edge_ids.tolist(), cells.edge_cell.tolist(),
                                            strict=True) if c >= 0}
     return EdgeSpeedFactors(edge_cell, model.base.tolist(), model.factor.tolist(),
-                            model.hour_group.tolist())
+                            model.hour_group.tolist(), sumo_args=SUMO_ARGS,
+                            curb_s=model.curb_s)
 
 
 def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | None = None,
-                      iterations: int = 5, bands: int = 8, cell_prior: float = 10.0,
+                      iterations: int = 3, bands: int = 8, cell_prior: float = 10.0,
                       hour_prior: float = 20.0, keep: str = "best", root: Path | None = None,
                       seed: int = 1,
                       data_dir: Path | None = None, net_file: Path | None = None,
                       log: Callable[[str], None] | None = None) -> SpatialResult:
     """Fit ``networks/NAME/traffic_spatial.toml`` on the training split of ``trips`` (the
     pick-ups before ``holdout_from``, default: all but the sample's last week). ``keep``:
-    ``best`` writes the round with the lowest training MdAPE (round 0, the start, when no
-    update helps), ``last`` the last round's model."""
+    ``best`` writes the replayed model with the lowest training MdAPE, ``last`` the last
+    one."""
     from evsumo.calibration.records import last_week, load_records, split_by_date
     from evsumo.calibration.replay import replay_trips
     from evsumo.demand.zones import TaxiZones
     from evsumo.network.build import resolve_net
-    from evsumo.network.traffic import load_profile, spatial_path
+    from evsumo.network.traffic import spatial_path
     from evsumo.travel.teleport import TeleportTravel
 
     started = time.perf_counter()
@@ -345,12 +374,10 @@ def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | 
     cells = network_cells(net, edge_area, [f"area{a:02d}" for a in range(n_areas)])
     say(f"{len(cells.names)} cells ({len(CLASS_NAMES)} road classes x {n_areas} areas) x "
         f"{len(HOUR_GROUP_NAMES)} hour groups over {(cells.edge_cell >= 0).sum():,} edges")
-    hourly = load_profile(name, net, root) if net_file is None else None
-    base = hourly.speed_factor if hourly is not None else [1.0] * 24
-    say("start: " + (f"hourly factors of {hourly.path}" if hourly else "factor 1 every hour"))
-    model = CellModel.start(base, len(cells.names))
+    model = CellModel.start([1.0] * 24, len(cells.names))
     estimator = TeleportTravel("haversine", 1.38, 11.21)
     index = cells.index()
+    free_s = cells.length / cells.free_speed
     hours = train["hour"].to_numpy(int)
     recorded = train["trip_duration_s"].to_numpy(float)
     rows, models, weight = [], [], np.zeros_like(model.factor)
@@ -360,11 +387,10 @@ def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | 
         res = replay.trips
         ok = res["ok"].to_numpy() & (res["sim_s"].to_numpy() > 0)
         sim = res["sim_s"].to_numpy(float)
-        err = trip_errors(recorded[ok], sim[ok])
         rows.append({"iteration": it, "trips": int(ok.sum()),
                      "mdape_pct": mdape(sim[ok], recorded[ok]),
                      "median_bias_pct": float(np.median(sim[ok] / recorded[ok] - 1) * 100),
-                     "wall_s": replay.wall_s, "cpu_s": replay.cpu_s})
+                     "curb_s": model.curb_s, "wall_s": replay.wall_s, "cpu_s": replay.cpu_s})
         models.append(model)
         say(f"  [{time.perf_counter() - started:5.0f} s] replay {it}/{iterations}: "
             f"MdAPE {rows[-1]['mdape_pct']:.1f}%, median bias "
@@ -374,15 +400,21 @@ def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | 
             break
         routes = [[index[e] for e in edges if e in index]
                   for edges in res["edges"].to_numpy()[ok]]
-        edge_time = cells.length / (cells.free_speed * model.edge_factor(
-            np.broadcast_to(cells.edge_cell, (24, cells.edge_cell.size)),
-            np.arange(24)[:, None].repeat(cells.edge_cell.size, axis=1)))
-        shares = time_shares(routes, cells.edge_cell, edge_time, hours[ok], len(cells.names))
+        times = route_times(routes, cells.edge_cell, free_s, len(cells.names))
+        # what SUMO adds to the edges' free-flow times on each route (meso's step grid, the
+        # first and last edges' partial lengths) scales that route's times
+        driven = sim[ok] - model.curb_s
+        times *= (driven / (model.durations(times, hours[ok]) - model.curb_s))[:, None]
+        model = fit_routes(times, hours[ok], recorded[ok], hour_group=model.hour_group,
+                           cell_prior=cell_prior, hour_prior=hour_prior)
+        fitted = model.durations(times, hours[ok])
+        say(f"    fit on these routes: MdAPE {mdape(fitted, recorded[ok]):.1f}%, curb time "
+            f"{model.curb_s:.0f} s, hourly factor {model.base.min():.2f}-"
+            f"{model.base.max():.2f}, cell factor {model.factor.min():.2f}-"
+            f"{model.factor.max():.2f}")
         groups = model.hour_group[hours[ok]]
-        weight = np.stack([shares[groups == g].sum(axis=0)
-                           for g in range(model.factor.shape[1])], axis=1)
-        model = update(model, shares, hours[ok], err, cell_prior=cell_prior,
-                       hour_prior=hour_prior)
+        weight = np.stack([(times[groups == g, :-1] > 0).sum(axis=0)
+                           for g in range(model.factor.shape[1])], axis=1).astype(float)
     history = pd.DataFrame(rows)
     best = int(history["mdape_pct"].idxmin()) if keep == "best" else iterations
     path = spatial_path(name, root)

@@ -124,12 +124,14 @@ def _add_calibrate_spatial(subparsers) -> None:
         "calibrate-spatial",
         help="fit a speed factor per road class x area x hour group to recorded TLC durations",
         description="Replay the TLC sample's training trips (pick-ups before --holdout-from) in "
-        "SUMO meso and fit, over --iterations replays, a speed factor per local hour and per "
-        "cell (road class x area of Manhattan taxi zones) and hour group to the recorded trip "
-        "durations, starting from networks/NAME/traffic.toml's hourly factors; write "
-        "networks/NAME/traffic_spatial.toml, which `run` and `compare` then apply to the edges' "
-        "maximum speeds (instead of the hourly vehicle speed factor). The held-out rows are "
-        "dropped before the fit starts; tools/heldout_error.py scores them.")
+        "SUMO meso (no junction control) and fit to the recorded trip durations, by least "
+        "squares on the replayed routes, a speed factor per local hour and per cell (road "
+        "class x area of Manhattan taxi zones) and hour group and a curb time per trip; replay "
+        "with the fit and fit again, --iterations times; write "
+        "networks/NAME/traffic_spatial.toml, which `run` and `compare` then apply (edge "
+        "maximum speeds instead of the hourly vehicle speed factor, the SUMO options and the "
+        "curb time). The held-out rows are dropped before the fit starts; "
+        "tools/heldout_error.py scores them.")
     p.add_argument("name", help="network name under networks/ (e.g. manhattan)")
     p.add_argument("--trips", required=True, metavar="SAMPLE",
                    help="TLC trip file (a relative path is looked for in the current folder, "
@@ -138,7 +140,7 @@ def _add_calibrate_spatial(subparsers) -> None:
     p.add_argument("--holdout-from", default="", metavar="YYYY-MM-DD",
                    help="pick-ups from this date on are held out (default: the sample's last "
                         "7 days)")
-    p.add_argument("--iterations", type=int, default=5, help="update steps (each one replay)")
+    p.add_argument("--iterations", type=int, default=3, help="fits (each one replay)")
     p.add_argument("--bands", type=int, default=8,
                    help="bands of taxi zones along the island (x 2 sides = areas)")
     p.add_argument("--cell-prior", type=float, default=10.0, metavar="TRIPS",
@@ -146,8 +148,8 @@ def _add_calibrate_spatial(subparsers) -> None:
     p.add_argument("--hour-prior", type=float, default=20.0, metavar="TRIPS",
                    help="shrinkage of an hour towards its hour group, in trips")
     p.add_argument("--keep", choices=("best", "last"), default="best",
-                   help="write the round with the lowest training MdAPE (default; round 0 = "
-                        "the hourly start when no update helps) or the last round")
+                   help="write the replayed model with the lowest training MdAPE (default) "
+                        "or the last one")
     p.add_argument("--networks", type=Path, metavar="DIR", help="folder of regions")
     p.add_argument("--seed", type=int, default=1, help="random points in the zones, SUMO seed")
     p.set_defaults(func=_cmd_calibrate_spatial)

@@ -91,13 +91,17 @@ class SpatialProfile:
     cells: tuple[str, ...]                       # cell names
     cell_factor: tuple[tuple[float, ...], ...]   # [cell][hour group]
     edge_cell: dict[str, int]                    # edge id -> cell index
+    sumo_args: tuple[str, ...] = ()              # SUMO options the fit assumed
+    curb_s: float = 0.0                          # seconds added to every trip leg
 
     def describe(self) -> str:
         """One line: hourly and cell factor ranges."""
         flat = [f for row in self.cell_factor for f in row]
         return (f"spatial: {len(self.cells)} cells x {max(self.hour_group) + 1} hour groups "
                 f"over {len(self.edge_cell):,} edges, hourly factor {min(self.base):.2f}-"
-                f"{max(self.base):.2f}, cell factor {min(flat):.2f}-{max(flat):.2f}")
+                f"{max(self.base):.2f}, cell factor {min(flat):.2f}-{max(flat):.2f}"
+                + (f", curb time {self.curb_s:.0f} s" if self.curb_s else "")
+                + (f", SUMO {' '.join(self.sumo_args)}" if self.sumo_args else ""))
 
 
 def spatial_path(name: str, root: Path | None = None) -> Path:
@@ -122,15 +126,24 @@ def _parse_spatial(path: Path, data: dict) -> SpatialProfile:
     ids, index = list(edges["id"]), [int(c) for c in edges["cell"]]
     if len(ids) != len(index) or any(not 0 <= c < len(names) for c in index):
         raise ValueError("[edges] id and cell need the same length and cells within [cells]")
+    curb_s = float(data.get("curb_s", 0.0))
+    if not 0.0 <= curb_s < 3600.0:
+        raise ValueError(f"curb_s must be 0-3600 s, got {curb_s}")
     return SpatialProfile(path, base, groups, names, table,
-                          dict(zip(map(str, ids), index, strict=True)))
+                          dict(zip(map(str, ids), index, strict=True)),
+                          tuple(str(a) for a in data.get("sumo_args", ())), curb_s)
 
 
 def load_spatial_profile(name: str, net_file: Path,
                          root: Path | None = None) -> SpatialProfile | None:
     """The spatial speed profile of network ``name``, or None if absent or made for another
     build of the network (with a warning)."""
-    path = spatial_path(name, root)
+    return read_spatial_profile(spatial_path(name, root), net_file, name)
+
+
+def read_spatial_profile(path: Path, net_file: Path, name: str = "NAME") -> SpatialProfile | None:
+    """The spatial speed profile in ``path``, or None if absent or made for another build of
+    ``net_file`` (with a warning)."""
     if not path.is_file():
         return None
     try:

@@ -41,7 +41,13 @@ from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_arrivals import ArrivalCheck, Seen
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
 from evsumo.travel.sumo_netdata import load_net_data
-from evsumo.travel.sumo_options import check_extra_args, in_run_folder, option_names, option_value
+from evsumo.travel.sumo_options import (
+    check_extra_args,
+    drop_options,
+    in_run_folder,
+    option_names,
+    option_value,
+)
 from evsumo.travel.sumo_routing import FleetRouter
 from evsumo.travel.sumo_snap import SnapReport
 from evsumo.travel.sumo_speed import EdgeSpeedFactors, HourlySpeedFactor
@@ -131,6 +137,9 @@ class SumoTravel(TravelModel):
             raise EvsumoError("sumo.gui needs a display, but DISPLAY is not set; "
                               "run headless (gui = false) or from a desktop session")
         check_extra_args(extra_args)
+        profile_args = speed_factor.sumo_args if speed_factor is not None else ()
+        # the profile's SUMO options, unless the scenario gives the same ones
+        extra_args = (*drop_options(profile_args, option_names(extra_args)), *extra_args)
         self.net_file = Path(net_file)
         self.estimator = estimator
         self.mode, self.step_s, self.routing = mode, float(step_s), routing
@@ -404,7 +413,7 @@ class SumoTravel(TravelModel):
             return self._fail_now(leg, "sumo_error")
         if o_edge == d_edge and 0.0 <= d_pos - o_pos < _MIN_LEG_M:
             self._pos[car] = (d_edge, d_pos)
-            self._finish(leg, LegResult((d_pos - o_pos) / METERS_PER_MILE, 0.0, *dest))
+            self._end_trip(leg, LegResult((d_pos - o_pos) / METERS_PER_MILE, 0.0, *dest))
             return leg
         t0, c0 = time.perf_counter(), time.process_time()
         try:
@@ -690,7 +699,17 @@ class SumoTravel(TravelModel):
         if leg.kind == "trip" and duration > 0:
             self._trip_mph.setdefault(started, []).append(
                 metres / METERS_PER_MILE / (duration / 3600.0))
-        self._finish(leg, LegResult(metres / METERS_PER_MILE, duration, leg.dest[0], leg.dest[1]))
+        self._end_trip(leg, LegResult(metres / METERS_PER_MILE, duration, *leg.dest))
+
+    def _end_trip(self, leg: SumoLeg, result: LegResult) -> None:
+        """Finish an arrived leg; a trip leg after the profile's curb time, in which the car
+        waits at the drop-off out of SUMO (the TLC meter runs while the passenger pays)."""
+        curb = self.speed_factor.curb_s if leg.kind == "trip" else 0.0
+        if curb <= 0:
+            self._finish(leg, result)
+            return
+        result = result._replace(duration_s=result.duration_s + curb)
+        self.env.timeout(curb).callbacks.append(lambda _event: self._finish(leg, result))
 
     def _count_warnings(self) -> int:
         """SUMO warnings in its log so far (all of them once SUMO has closed it)."""

@@ -93,3 +93,12 @@ def option_value(args: Sequence[str], option: str) -> str | None:
         if name == option:
             found = value
     return found
+
+
+def drop_options(args: Sequence[str], names: set[str]) -> list[str]:
+    """``args`` without the options in ``names`` (and their values)."""
+    out: list[str] = []
+    for option, value in _split(args):
+        if option not in names:
+            out += [option] if value is None else [option, value]
+    return out

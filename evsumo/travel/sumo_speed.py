@@ -15,7 +15,11 @@ a vehicle keeps the factor it was inserted with.
 × area) and hour group, applied to each edge's maximum speed (``edge.setMaxSpeed``, which meso
 honours for the vehicles already on the edge too) as SUMO time enters the hour, with the
 vehicles' own mean speed factor left at 1. Unlike a vehicle's factor it varies by place, and a
-change of hour reaches vehicles already driving.
+change of hour reaches vehicles already driving. A spatial profile also carries the rest of the
+travel-time model it was fitted with: SUMO options (``sumo_args``, e.g. meso junction control
+off) and a curb time added to every trip leg (``curb_s``: the meter runs while the passenger
+boards and pays). Both classes expose ``sumo_args`` and ``curb_s`` (none and 0 for the hourly
+factor), which ``SumoTravel`` applies.
 """
 
 from __future__ import annotations
@@ -45,6 +49,9 @@ class HourlySpeedFactor:
         self.hourly = hourly
         self.start_s = float(start_hour) * 3600.0
         self._applied: float | None = None
+        #: SUMO options and curb time of trip legs this profile assumes: none.
+        self.sumo_args: tuple[str, ...] = ()
+        self.curb_s = 0.0
 
     @property
     def active(self) -> bool:
@@ -82,11 +89,13 @@ class EdgeSpeedFactors:
 
     def __init__(self, edge_cell: Mapping[str, int], base: Sequence[float],
                  cell_factor: Sequence[Sequence[float]], hour_group: Sequence[int],
-                 start_hour: float = 0.0):
+                 start_hour: float = 0.0, *, sumo_args: Sequence[str] = (),
+                 curb_s: float = 0.0):
         """``edge_cell``: edge id -> row of ``cell_factor`` (other edges: cell factor 1);
         ``base``: 24 factors, local hours 0-23; ``cell_factor[c][g]``: factor of cell ``c`` in
         hour group ``g``; ``hour_group``: the group of each local hour (24 values); SUMO time
-        0 is local hour ``start_hour``."""
+        0 is local hour ``start_hour``; ``sumo_args``: SUMO options the factors were fitted
+        with; ``curb_s``: seconds added to every trip leg."""
         base = tuple(float(f) for f in base)
         groups = tuple(int(g) for g in hour_group)
         if len(base) != 24 or min(base) <= 0 or len(groups) != 24 or min(groups) < 0:
@@ -98,6 +107,10 @@ class EdgeSpeedFactors:
                               "(one per hour group)")
         if any(not 0 <= c < len(table) for c in edge_cell.values()):
             raise EvsumoError(f"edge speed factors: an edge's cell is outside 0-{len(table) - 1}")
+        if not 0.0 <= curb_s < 3600.0:
+            raise EvsumoError(f"edge speed factors: curb time must be 0-3600 s, got {curb_s}")
+        self.sumo_args = tuple(str(a) for a in sumo_args)
+        self.curb_s = float(curb_s)
         self.edge_cell = dict(edge_cell)
         self.base, self.hour_group, self.table = base, groups, table
         self.start_s = float(start_hour) * 3600.0
@@ -111,7 +124,7 @@ class EdgeSpeedFactors:
     def from_profile(cls, profile, start_hour: float = 0.0) -> EdgeSpeedFactors:
         """From a :class:`~evsumo.network.traffic.SpatialProfile`."""
         return cls(profile.edge_cell, profile.base, profile.cell_factor, profile.hour_group,
-                   start_hour)
+                   start_hour, sumo_args=profile.sumo_args, curb_s=profile.curb_s)
 
     @property
     def active(self) -> bool:

@@ -166,7 +166,7 @@ def fit_routes(times: np.ndarray, hours: np.ndarray, recorded_s: np.ndarray, *,
     start[-1] = min(60.0, upper[-1])
     start[:n_a] = np.clip(np.median(np.log(times.sum(axis=1) / recorded_s)), lower[0], upper[0])
     fit = least_squares(residuals, start, jac=jacobian, bounds=(lower, upper), loss="soft_l1",
-                        f_scale=LOSS_SCALE, x_scale="jac")
+                        f_scale=LOSS_SCALE, x_scale="jac", tr_solver="lsmr")
     a, b, c = split(fit.x)
     return CellModel(np.exp(a), np.exp(b), groups.copy(), float(c) if curb else 0.0)
 
@@ -267,7 +267,8 @@ class SpatialResult:
 
 def _write(path: Path, name: str, net_file: Path, trips_file: Path, holdout_from: datetime,
            train: int, model: CellModel, cells: NetworkCells, weight: np.ndarray,
-           area_zones: dict[int, list[int]], history: pd.DataFrame) -> None:
+           area_zones: dict[int, list[int]], history: pd.DataFrame,
+           sumo_args: Sequence[str]) -> None:
     from evsumo.network.build import file_sha256
 
     def arr(values, fmt: str = "{:.4f}") -> str:
@@ -289,7 +290,7 @@ def _write(path: Path, name: str, net_file: Path, trips_file: Path, holdout_from
         f"hour_group_names = [{', '.join(repr(n) for n in HOUR_GROUP_NAMES)}]".replace("'", '"'),
         f"base_factor = {arr(model.base)}",
         f"curb_s = {model.curb_s:.1f}",
-        "sumo_args = [" + ", ".join(f'"{a}"' for a in SUMO_ARGS) + "]",
+        "sumo_args = [" + ", ".join(f'"{a}"' for a in sumo_args) + "]",
         "",
         "[fit]  # per replay of the training trips",
         *(f"{col} = {arr(history[col], '{:g}')}" for col in history.columns),
@@ -313,27 +314,29 @@ def _write(path: Path, name: str, net_file: Path, trips_file: Path, holdout_from
     tmp.replace(path)
 
 
-def edge_speed_factors(model: CellModel, cells: NetworkCells):
+def edge_speed_factors(model: CellModel, cells: NetworkCells,
+                       sumo_args: Sequence[str] = SUMO_ARGS):
     """The :class:`~evsumo.travel.sumo_speed.EdgeSpeedFactors` of ``model`` on ``cells``."""
     from evsumo.travel.sumo_speed import EdgeSpeedFactors
 
     edge_cell = {e: int(c) for e, c in zip(cells.edge_ids.tolist(), cells.edge_cell.tolist(),
                                            strict=True) if c >= 0}
     return EdgeSpeedFactors(edge_cell, model.base.tolist(), model.factor.tolist(),
-                            model.hour_group.tolist(), sumo_args=SUMO_ARGS,
+                            model.hour_group.tolist(), sumo_args=sumo_args,
                             curb_s=model.curb_s)
 
 
 def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | None = None,
                       iterations: int = 3, bands: int = 8, cell_prior: float = 10.0,
                       hour_prior: float = 20.0, keep: str = "best", root: Path | None = None,
-                      seed: int = 1,
+                      seed: int = 1, curb: bool = True, sumo_args: Sequence[str] = SUMO_ARGS,
                       data_dir: Path | None = None, net_file: Path | None = None,
                       log: Callable[[str], None] | None = None) -> SpatialResult:
     """Fit ``networks/NAME/traffic_spatial.toml`` on the training split of ``trips`` (the
     pick-ups before ``holdout_from``, default: all but the sample's last week). ``keep``:
     ``best`` writes the replayed model with the lowest training MdAPE, ``last`` the last
-    one."""
+    one; ``curb=False`` fits no curb time; ``sumo_args``: SUMO options of the replays and the
+    profile (the model assumes :data:`SUMO_ARGS`; others are for measuring levers)."""
     from evsumo.calibration.records import last_week, load_records, split_by_date
     from evsumo.calibration.replay import replay_trips
     from evsumo.demand.zones import TaxiZones
@@ -383,7 +386,7 @@ def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | 
     rows, models, weight = [], [], np.zeros_like(model.factor)
     for it in range(iterations + 1):
         replay = replay_trips(net, train, estimator, seed=seed, log=say,
-                              speed_factor=edge_speed_factors(model, cells))
+                              speed_factor=edge_speed_factors(model, cells, sumo_args))
         res = replay.trips
         ok = res["ok"].to_numpy() & (res["sim_s"].to_numpy() > 0)
         sim = res["sim_s"].to_numpy(float)
@@ -406,7 +409,7 @@ def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | 
         driven = sim[ok] - model.curb_s
         times *= (driven / (model.durations(times, hours[ok]) - model.curb_s))[:, None]
         model = fit_routes(times, hours[ok], recorded[ok], hour_group=model.hour_group,
-                           cell_prior=cell_prior, hour_prior=hour_prior)
+                           cell_prior=cell_prior, hour_prior=hour_prior, curb=curb)
         fitted = model.durations(times, hours[ok])
         say(f"    fit on these routes: MdAPE {mdape(fitted, recorded[ok]):.1f}%, curb time "
             f"{model.curb_s:.0f} s, hourly factor {model.base.min():.2f}-"
@@ -422,5 +425,5 @@ def calibrate_spatial(name: str, trips: str | Path, *, holdout_from: datetime | 
     for z, a in sorted(area_of_zone.items()):
         area_zones.setdefault(a, []).append(z)
     _write(path, name, net, trips_file, holdout_from, len(train), models[best], cells, weight,
-           area_zones, history)
+           area_zones, history, sumo_args)
     return SpatialResult(path, len(train), history, best, time.perf_counter() - started)

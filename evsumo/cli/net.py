@@ -150,6 +150,12 @@ def _add_calibrate_spatial(subparsers) -> None:
     p.add_argument("--keep", choices=("best", "last"), default="best",
                    help="write the replayed model with the lowest training MdAPE (default) "
                         "or the last one")
+    p.add_argument("--no-curb", action="store_true",
+                   help="fit no curb time (trip legs end on arrival)")
+    p.add_argument("--sumo-args", default=None, metavar="'OPTIONS'",
+                   help="SUMO options of the replays and of the written profile, one string "
+                        "(default '--meso-junction-control false --default.speeddev 0'; '' "
+                        "keeps meso's junction control and the speed spread)")
     p.add_argument("--networks", type=Path, metavar="DIR", help="folder of regions")
     p.add_argument("--seed", type=int, default=1, help="random points in the zones, SUMO seed")
     p.set_defaults(func=_cmd_calibrate_spatial)
@@ -173,7 +179,9 @@ def _cmd_calibrate_spatial(args: argparse.Namespace) -> int:
                                iterations=args.iterations, bands=args.bands,
                                cell_prior=args.cell_prior, hour_prior=args.hour_prior,
                                keep=args.keep, root=args.networks, seed=args.seed,
-                               log=note_printer(args))
+                               curb=not args.no_curb, log=note_printer(args),
+                               **({} if args.sumo_args is None
+                                  else {"sumo_args": tuple(args.sumo_args.split())}))
     print(result.summary())
     print(f"written: {result.path}")
     return 0

@@ -116,7 +116,7 @@ def route_times(routes: Sequence[Sequence[int]], edge_cell: np.ndarray, free_s: 
 
 
 def fit_routes(times: np.ndarray, hours: np.ndarray, recorded_s: np.ndarray, *,
-               hour_group: Sequence[int] = HOUR_GROUPS, cell_prior: float = 10.0,
+               hour_group: Sequence[int] | np.ndarray = HOUR_GROUPS, cell_prior: float = 10.0,
                hour_prior: float = 20.0, curb: bool = True) -> CellModel:
     """The factors and curb time that best explain ``recorded_s`` on the routes' ``times``
     (:func:`route_times`) at local ``hours``: robust least squares in log duration (see the

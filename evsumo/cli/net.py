@@ -164,7 +164,7 @@ def _add_calibrate_spatial(subparsers) -> None:
 def _cmd_calibrate_spatial(args: argparse.Namespace) -> int:
     from datetime import datetime
 
-    from evsumo.calibration.spatial import calibrate_spatial
+    from evsumo.calibration.spatial import SUMO_ARGS, calibrate_spatial
     from evsumo.errors import EvsumoError
 
     holdout = None
@@ -180,8 +180,8 @@ def _cmd_calibrate_spatial(args: argparse.Namespace) -> int:
                                cell_prior=args.cell_prior, hour_prior=args.hour_prior,
                                keep=args.keep, root=args.networks, seed=args.seed,
                                curb=not args.no_curb, log=note_printer(args),
-                               **({} if args.sumo_args is None
-                                  else {"sumo_args": tuple(args.sumo_args.split())}))
+                               sumo_args=(SUMO_ARGS if args.sumo_args is None
+                                          else tuple(args.sumo_args.split())))
     print(result.summary())
     print(f"written: {result.path}")
     return 0

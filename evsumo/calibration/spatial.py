@@ -11,7 +11,7 @@ pays: ~2-3 min of every recorded trip does not grow with its distance). SUMO run
 **without junction control** and with no spread of the vehicles' speed factors
 (:data:`SUMO_ARGS`), so a trip's time is its route's edge lengths over their speeds: meso's
 junction model adds a wait per junction that is noise against the records (held-out duration
-MdAPE 35.5% with it, 27.0% without, after the same fit; docs/compare.md).
+MdAPE 31-34% with it, 23-27% without, after the same fit; docs/compare.md "Levers measured").
 :class:`~evsumo.travel.sumo_speed.EdgeSpeedFactors` applies it through ``edge.setMaxSpeed``.
 
 The fit (:func:`calibrate_spatial`), on the **training** rows only

@@ -27,9 +27,10 @@ training split's median speed of the hour, what a model with perfect distances b
 hour scores; "log-linear on Haversine" is a least-squares fit of log duration on log Haversine
 miles, hour and zone dummies on the training split, the best a point-to-point model of the noisy
 zone ends does without a network. "diagnostic: ... x recorded / SUMO miles" is the last SUMO
-profile's duration scaled by recorded over driven miles: its error with the distance error taken
-out. With ``--noise-floor``, "floor: ..." is SUMO on the same trips with the zone ends drawn
-again, scored against the first draw: the error that zone ends alone give a model that is
+profile's driving time (its duration less the curb time) scaled by recorded over driven miles,
+plus the curb time: its error with the distance error taken out. With ``--noise-floor``,
+"floor: ..." is SUMO on the same trips with the zone ends drawn again, scored against the
+first draw: the error that zone ends alone give a model that is
 exact between exact points; "zone-end noise x one-speed-per-hour noise" multiplies each trip's
 "recorded distance / hour speed" time by its redrawn / first SUMO ratio (both noises on one trip),
 and "mean of both draws" scores the mean of the two SUMO times (less
@@ -230,8 +231,9 @@ def main(argv: list[str] | None = None) -> int:
                   "reference: recorded distance / hour speed": ("ref_dist_s", None),
                   "reference: log-linear on Haversine": ("ref_loglin_s", None)}
         last = len(profiles) - 1  # diagnostic: the last profile's speed on recorded miles
-        frame["speed_only_s"] = frame[f"m{last}_s"] * frame["trip_distance_mi"] / frame[
-            f"m{last}_mi"]
+        curb = list(profiles.values())[last].curb_s  # the curb time does not scale
+        frame["speed_only_s"] = curb + (frame[f"m{last}_s"] - curb) * frame[
+            "trip_distance_mi"] / frame[f"m{last}_mi"]
         models[f"diagnostic: {list(profiles)[last]} x recorded / SUMO miles"] = (
             "speed_only_s", None)
         if split in redraw:  # scored against the first draw's SUMO times, not the records

@@ -83,12 +83,6 @@ class CellModel:
         groups = np.asarray(hour_group, int)
         return cls(np.asarray(base, float).copy(), np.ones((cells, groups.max() + 1)), groups)
 
-    def edge_factor(self, cells: np.ndarray, hours: np.ndarray) -> np.ndarray:
-        """Total factor of edges in ``cells`` (-1: none) at local ``hours`` (same shape)."""
-        cell_f = np.where(cells >= 0, self.factor[np.maximum(cells, 0),
-                                                  self.hour_group[hours]], 1.0)
-        return self.base[hours] * cell_f
-
     def durations(self, times: np.ndarray, hours: np.ndarray) -> np.ndarray:
         """Modelled trip durations (s) from :func:`route_times` ``times`` at local ``hours``."""
         hours = np.asarray(hours, int)

@@ -336,3 +336,12 @@ def test_profile_file_carries_curb_time_and_sumo_args(tmp_path: Path, grid: Path
     path.write_text("curb_s = -1\n" + path.read_text().split("\n", 1)[1])
     with pytest.raises(EvsumoError, match="curb_s"):
         load_spatial_profile("g", grid, tmp_path)
+
+
+def test_a_profile_cannot_make_sumo_write_outside_the_run(grid: Path):
+    from evsumo.travel.sumo import SumoTravel
+
+    f = EdgeSpeedFactors({}, [1.0] * 24, [[1.0] * 5], spatial.HOUR_GROUPS,
+                         sumo_args=("--tripinfo-output", "/tmp/elsewhere.xml"))
+    with pytest.raises(EvsumoError, match="outside the run folder"):
+        SumoTravel(grid, TeleportTravel(), speed_factor=f)

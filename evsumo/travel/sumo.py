@@ -136,10 +136,10 @@ class SumoTravel(TravelModel):
         if gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             raise EvsumoError("sumo.gui needs a display, but DISPLAY is not set; "
                               "run headless (gui = false) or from a desktop session")
-        check_extra_args(extra_args)
         profile_args = speed_factor.sumo_args if speed_factor is not None else ()
         # the profile's SUMO options, unless the scenario gives the same ones
         extra_args = (*drop_options(profile_args, option_names(extra_args)), *extra_args)
+        check_extra_args(extra_args)
         self.net_file = Path(net_file)
         self.estimator = estimator
         self.mode, self.step_s, self.routing = mode, float(step_s), routing

@@ -41,7 +41,13 @@ from evsumo.travel.base import Leg, LegResult, SnapResult, TravelModel
 from evsumo.travel.sumo_arrivals import ArrivalCheck, Seen
 from evsumo.travel.sumo_background import BACKGROUND_TYPE, BackgroundTraffic
 from evsumo.travel.sumo_netdata import load_net_data
-from evsumo.travel.sumo_options import check_extra_args, in_run_folder, option_names, option_value
+from evsumo.travel.sumo_options import (
+    check_extra_args,
+    drop_options,
+    in_run_folder,
+    option_names,
+    option_value,
+)
 from evsumo.travel.sumo_routing import FleetRouter
 from evsumo.travel.sumo_snap import SnapReport
 from evsumo.travel.sumo_speed import EdgeSpeedFactors, HourlySpeedFactor
@@ -130,6 +136,9 @@ class SumoTravel(TravelModel):
         if gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             raise EvsumoError("sumo.gui needs a display, but DISPLAY is not set; "
                               "run headless (gui = false) or from a desktop session")
+        profile_args = speed_factor.sumo_args if speed_factor is not None else ()
+        # the profile's SUMO options, unless the scenario gives the same ones
+        extra_args = (*drop_options(profile_args, option_names(extra_args)), *extra_args)
         check_extra_args(extra_args)
         self.net_file = Path(net_file)
         self.estimator = estimator
@@ -151,6 +160,7 @@ class SumoTravel(TravelModel):
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
         self._driving: dict[str, SumoLeg] = {}  # SUMO vehicle id -> leg
+        self._unestimated: list[SumoLeg] = []  # legs started since the last estimates
         self._snap_reports: list[SnapReport] = []
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
         self._trip_mph: dict[int, list[float]] = {}  # hour -> speeds of trip legs
@@ -395,16 +405,16 @@ class SumoTravel(TravelModel):
         """Insert the car into SUMO on a route to ``dest``; ``leg.done`` fires on arrival."""
         env = self.env
         self._advance_to(env.now)
-        est_mi, est_s = self.estimator.estimate(origin[0], origin[1], dest[0], dest[1])
         o_edge, o_pos = self._pos.get(car) or self._road_of(*origin)
         d_edge, d_pos = self._road_of(*dest)
-        leg = SumoLeg(car, kind, env.now, origin, dest, float(est_mi), float(est_s), env.event(),
+        leg = SumoLeg(car, kind, env.now, origin, dest, math.nan, math.nan, env.event(),
                       origin_road=(o_edge, o_pos), dest_road=(d_edge, d_pos))
+        self._unestimated.append(leg)
         if self._dead:
             return self._fail_now(leg, "sumo_error")
         if o_edge == d_edge and 0.0 <= d_pos - o_pos < _MIN_LEG_M:
             self._pos[car] = (d_edge, d_pos)
-            self._finish(leg, LegResult((d_pos - o_pos) / METERS_PER_MILE, 0.0, *dest))
+            self._end_trip(leg, LegResult((d_pos - o_pos) / METERS_PER_MILE, 0.0, *dest))
             return leg
         t0, c0 = time.perf_counter(), time.process_time()
         try:
@@ -457,6 +467,7 @@ class SumoTravel(TravelModel):
         """Take the car out of SUMO where it is now; it will be routed from that edge."""
         now = self.env.now
         leg = _sumo_leg(leg)
+        self._estimate_legs()  # the caller records the leg with its estimate
         vid = leg.vid
         if vid is None or self._driving.pop(vid, None) is None:
             if leg.result is not None:  # it ended this instant; its event is not processed yet
@@ -497,6 +508,7 @@ class SumoTravel(TravelModel):
         warned = self._warnings if self._warnings is not None else self._count_warnings()
         return {**self._counters, **self._router.counters,
                 "sumo_warnings": warned,
+                "arrival_looks": self._check.looks if self._check is not None else 0,
                 **{k: round(v, 3) for k, v in self._wall.items()},
                 "snap_points": sum(r.points for r in self._snap_reports),
                 "snap_dropped": dropped,
@@ -542,8 +554,7 @@ class SumoTravel(TravelModel):
         """Edges from (o_edge, o_pos) to (d_edge, d_pos); empty when unroutable."""
         if self.routing == "current":
             self._refresh_weights()
-            path = self._router.route(o_edge, o_pos, d_edge, d_pos)
-            return path.edges if path is not None else ()
+            return self._router.route_edges(o_edge, o_pos, d_edge, d_pos)
         find = self._sumo.simulation.findRoute
         if o_edge != d_edge:
             return tuple(find(o_edge, d_edge, FLEET_TYPE).edges)
@@ -560,10 +571,24 @@ class SumoTravel(TravelModel):
         self._finish(leg, LegResult(0.0, 0.0, leg.origin[0], leg.origin[1], reason))
         return leg
 
-    @staticmethod
-    def _finish(leg: SumoLeg, result: LegResult) -> None:
+    def _finish(self, leg: SumoLeg, result: LegResult) -> None:
+        self._estimate_legs()  # the leg is recorded with its estimate
         leg.result = result
         leg.done.succeed(result)
+
+    def _estimate_legs(self) -> None:
+        """Give the legs started since the last call their teleport estimates (the legs
+        table's ``estimate_mi``/``estimate_s``), in one vectorised call: a leg's estimate is
+        only read when it ends or is interrupted, and legs end after a step. A leg whose
+        estimate the engine set already (a network ETA's) keeps it."""
+        legs = [leg for leg in self._unestimated if leg.estimate_mi != leg.estimate_mi]  # NaN
+        self._unestimated.clear()
+        if not legs:
+            return
+        ends = np.array([(*leg.origin, *leg.dest) for leg in legs], float).T
+        miles, seconds = self.estimator.estimate(ends[0], ends[1], ends[2], ends[3])
+        for leg, mi, sec in zip(legs, miles.tolist(), seconds.tolist(), strict=True):
+            leg.estimate_mi, leg.estimate_s = mi, sec
 
     def _where(self, vid: str, leg: SumoLeg) -> tuple[str, float, float]:
         """Edge, position and metres driven of a fleet vehicle in SUMO now."""
@@ -690,7 +715,17 @@ class SumoTravel(TravelModel):
         if leg.kind == "trip" and duration > 0:
             self._trip_mph.setdefault(started, []).append(
                 metres / METERS_PER_MILE / (duration / 3600.0))
-        self._finish(leg, LegResult(metres / METERS_PER_MILE, duration, leg.dest[0], leg.dest[1]))
+        self._end_trip(leg, LegResult(metres / METERS_PER_MILE, duration, *leg.dest))
+
+    def _end_trip(self, leg: SumoLeg, result: LegResult) -> None:
+        """Finish an arrived leg; a trip leg after the profile's curb time, in which the car
+        waits at the drop-off out of SUMO (the TLC meter runs while the passenger pays)."""
+        curb = self.speed_factor.curb_s if leg.kind == "trip" else 0.0
+        if curb <= 0:
+            self._finish(leg, result)
+            return
+        result = result._replace(duration_s=result.duration_s + curb)
+        self.env.timeout(curb).callbacks.append(lambda _event: self._finish(leg, result))
 
     def _count_warnings(self) -> int:
         """SUMO warnings in its log so far (all of them once SUMO has closed it)."""

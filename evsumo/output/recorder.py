@@ -55,16 +55,19 @@ def _typed_table(rows: list[tuple], dtypes: dict[str, str]) -> pd.DataFrame:
 class Recorder:
     """Collects rows during the run (cheap) and turns them into tables at the end.
 
-    The event log, by far the longest table (millions of rows), is kept in typed columns
-    (``array``) with ``(kind, state)`` as a small code: building the table is then a copy,
-    where converting millions of row tuples took seconds.
+    The event log and the legs, the longest tables (millions and hundreds of thousands of
+    rows), are kept in typed columns (``array``) with their names (``(kind, state)``, a leg's
+    kind and outcome) as small codes: building the table is then a copy, where converting the
+    row tuples took seconds.
     """
 
     def __init__(self, n_trips: int):
         self._event_floats = array("d")     # time_s, soc, lat, lon
         self._event_ints = array("q")       # (kind, state) code, car, trip, charger
         self._event_codes: dict[tuple[str, str], int] = {}
-        self._legs: list[tuple] = []
+        self._leg_floats = array("d")       # start_s, end_s, distance_mi, estimate_mi, estimate_s
+        self._leg_ints = array("q")         # car, trip, charger, kind code, outcome code
+        self._leg_codes: tuple[dict[str, int], dict[str, int]] = ({}, {})   # kinds, outcomes
         self._sessions: list[tuple] = []
         self._samples: list[tuple] = []
         self.trip_state = np.full(n_trips, -1, np.int8)
@@ -87,8 +90,15 @@ class Recorder:
     def leg(self, car: int, trip: int, charger: int, kind: str, start_s: float, end_s: float,
             distance_mi: float, estimate_mi: float, estimate_s: float, outcome: str) -> None:
         """One driven leg (``kind``: pickup, trip or to_charger) and how it ended."""
-        self._legs.append((car, trip, charger, kind, start_s, end_s, distance_mi, estimate_mi,
-                           estimate_s, outcome))
+        kinds, outcomes = self._leg_codes
+        k = kinds.get(kind)
+        if k is None:
+            k = kinds[kind] = len(kinds)
+        o = outcomes.get(outcome)
+        if o is None:
+            o = outcomes[outcome] = len(outcomes)
+        self._leg_floats.extend((start_s, end_s, distance_mi, estimate_mi, estimate_s))
+        self._leg_ints.extend((car, trip, charger, k, o))
 
     def session(self, car: int, charger: int, arrive_s: float, plug_s: float, end_s: float,
                 kwh: float, outcome: str) -> None:
@@ -122,7 +132,17 @@ class Recorder:
 
     def leg_table(self) -> pd.DataFrame:
         """Every driven leg (:data:`LEG_COLUMNS`; ``leg`` is the kind)."""
-        return _typed_table(self._legs, LEG_DTYPES)
+        rows = min(len(self._leg_floats) // 5, len(self._leg_ints) // 5)   # as event_table
+        floats = np.frombuffer(self._leg_floats, np.float64)[:5 * rows].reshape(-1, 5)
+        ints = np.frombuffer(self._leg_ints, np.int64)[:5 * rows].reshape(-1, 5)
+        columns: dict = {col: ints[:, i].copy() for i, col in enumerate(("car", "trip", "charger"))}
+        for i, (col, codes) in enumerate(zip(("leg", "outcome"), self._leg_codes, strict=True)):
+            names = _categories(codes)
+            lookup = np.array([names.get_loc(name) for name in codes], np.int32)
+            columns[col] = pd.Categorical.from_codes(lookup[ints[:, 3 + i]], names)
+        for i, col in enumerate(("start_s", "end_s", "distance_mi", "estimate_mi", "estimate_s")):
+            columns[col] = floats[:, i].copy()
+        return pd.DataFrame(columns, columns=LEG_COLUMNS)
 
     def session_table(self) -> pd.DataFrame:
         """Every charging session (:data:`SESSION_COLUMNS`)."""

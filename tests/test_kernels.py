@@ -112,3 +112,26 @@ def test_nearest_available_station_is_the_plane_distance_argmin(p):
     ref = np.where(available, ch.plane_miles(lat, lon), np.inf).argmin(axis=1)
     assert ch.nearest_available(lat, lon, available).tolist() == ref.tolist()
     assert (ch.nearest_available(lat, lon, np.zeros(270, bool)) == -1).all()
+
+
+def test_state_filters_masks_and_the_engines_kept_mask_agree():
+    from evsumo.domain.fleet import Fleet
+    from evsumo.engine.run import build_run
+    from evsumo.policies.registry import AVAILABLE_SETS
+    from evsumo.scenario import load_scenario
+    rng = np.random.default_rng(4)
+    fleet = Fleet(np.zeros(300), np.zeros(300), np.ones(300), 51.75, 0.3, 19.2)
+    fleet.state[:] = rng.integers(0, 6, 300)
+    for name in ("idle", "idle_charging_waiting", "idle_charging_waiting_driving"):
+        f = AVAILABLE_SETS.get(name)(None, rng)
+        assert f.mask(fleet, 0.0).tolist() == np.isin(fleet.state, sorted(f.states)).tolist()
+    # after a run with interruptions, the mask the engine kept is the filter's own
+    scenario = load_scenario(None, ["preset='paper'", "fleet.size=60", "chargers.count=6",
+                                    "duration_h=3", "demand.source='synthetic'",
+                                    "demand.rate_per_min=4.0", "output.progress=false"])
+    with build_run(scenario) as run:
+        run.simulate()
+        sim = run.sim
+        assert sim.counters.get("matched_from_driving_to_charger", 0) > 0
+        expected = sim.policies.available.mask(sim.fleet, sim.env.now)
+        assert sim._admitted.tolist() == expected.tolist()

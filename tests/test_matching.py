@@ -164,7 +164,8 @@ def test_without_interruption_only_idle_cars_are_dispatched():
 
 def test_no_available_car_drops_with_reason_no_car():
     sim = paper_example_sim("matching.available='idle'", "matching.policy='closest_available'")
-    sim.fleet.state[[2, 5]] = int(S.DRIVING_WITH_PASSENGER)  # nobody idle any more
+    for car in (2, 5):          # nobody idle any more (through the engine, which keeps the mask)
+        sim._set_state(car, int(S.DRIVING_WITH_PASSENGER))
     sim.match(0)
     assert sim.rec.trip_state[0] == TripState.RENEGED
     assert sim.rec.trip_reason[0] == "no_car"

@@ -92,10 +92,20 @@ class Chargers:
 def _nearest_available(lat, lon, kx, ky, xy, available, manhattan, out):  # pragma: no cover
     for i in range(lat.size):
         x, y = lon[i] * kx, lat[i] * ky
-        best = np.inf
+        best, best_sq = np.inf, np.inf
         for j in range(xy.shape[0]):
             if available[j]:
                 dx, dy = x - xy[j, 0], y - xy[j, 1]
-                d = abs(dx) + abs(dy) if manhattan else math.hypot(dx, dy)
+                if manhattan:
+                    d = abs(dx) + abs(dy)
+                else:
+                    # hypot only where the square says the station may be nearer: a margin
+                    # far above rounding error, so the choice is hypot's, ties included
+                    sq = dx * dx + dy * dy
+                    if sq > best_sq * (1.0 + 1e-9):
+                        continue
+                    d = math.hypot(dx, dy)
                 if d < best:
                     best, out[i] = d, j
+                    if not manhattan:
+                        best_sq = sq

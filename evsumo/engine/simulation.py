@@ -103,6 +103,12 @@ class Simulation:
         self._max_pickup_s = cap * 60.0 if cap > 0 else np.inf
         # charging.snapshot: cars this arrival's charging decision sent (matching sees them idle)
         self._sent_now: list[int] | None = [] if scenario.charging.snapshot else None
+        # An available-set filter on the state alone: the mask is kept here, one store per
+        # state change, instead of three numpy calls over the fleet per request.
+        states = getattr(policies.available, "states", None)
+        self._admits = None if states is None else [s in states for s in range(len(CarState))]
+        self._admitted = (None if self._admits is None
+                          else np.array([self._admits[s] for s in fleet.state.tolist()]))
         # matching.eta / charging.eta = "network": re-rankers over the travel model's ETAs
         self._match_eta = matching_eta(scenario, travel, self.counters)
         self._charge_eta = charging_eta(scenario, travel, self.counters)
@@ -111,6 +117,8 @@ class Simulation:
     def _set_state(self, car: int, state: int, trip: int = -1, charger: int = -1) -> None:
         f = self.fleet
         f.state[car] = state
+        if self._admitted is not None:
+            self._admitted[car] = self._admits[state]   # type: ignore[index]
         if state == IDLE:
             self._charging_stale = True
             self._to_place.add(car)
@@ -177,7 +185,8 @@ class Simulation:
         """Paper §5.1: filter the available cars, let the selector choose, start the trip."""
         f, d = self.fleet, self.demand
         self._trip_state(trip, TripState.WAITING)
-        mask = self.policies.available.mask(f, self.env.now)
+        mask = (self.policies.available.mask(f, self.env.now) if self._admitted is None
+                else self._admitted.copy())
         if not self.charge_cfg.interruption:
             mask &= f.state == IDLE
         if self._sent_now:

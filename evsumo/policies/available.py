@@ -19,37 +19,36 @@ IDLE, TO_CHARGER, WAITING, CHARGING = (int(CarState[n]) for n in (
 
 
 class _StateFilter(AvailableSet):
-    """A filter on the car state alone."""
+    """A filter on the car state alone: the cars whose state is one of ``states``."""
+
+    states: frozenset[int] = frozenset()
 
     def __init__(self, cfg: MatchingConfig, rng: np.random.Generator):
-        # the states as 0-d arrays of the state array's type: a Python int operand costs numpy
-        # a conversion on every request
-        self.idle, self.to_charger, self.waiting = (np.array(s, np.int8) for s in (
-            IDLE, TO_CHARGER, WAITING))
+        self._admits = np.array([s in self.states for s in range(len(CarState))])
+
+    def mask(self, fleet: Fleet, now_s: float) -> np.ndarray:
+        return self._admits[fleet.state]
 
 
 @AVAILABLE_SETS.register("idle")
 class OnlyIdle(_StateFilter):
     """Only idle cars."""
 
-    def mask(self, fleet: Fleet, now_s: float) -> np.ndarray:
-        return fleet.state == self.idle
+    states = frozenset({IDLE})
 
 
 @AVAILABLE_SETS.register("idle_charging_waiting")
 class IdleChargingWaiting(_StateFilter):
     """Idle, charging and waiting-at-the-charger cars."""
 
-    def mask(self, fleet: Fleet, now_s: float) -> np.ndarray:
-        return (fleet.state == self.idle) | (fleet.state >= self.waiting)
+    states = frozenset({IDLE, WAITING, CHARGING})
 
 
 @AVAILABLE_SETS.register("idle_charging_waiting_driving")
 class IdleChargingWaitingDriving(_StateFilter):
     """Idle cars and every car in a charging activity, driving to a charger included."""
 
-    def mask(self, fleet: Fleet, now_s: float) -> np.ndarray:
-        return (fleet.state == self.idle) | (fleet.state >= self.to_charger)
+    states = frozenset({IDLE, TO_CHARGER, WAITING, CHARGING})
 
 
 @AVAILABLE_SETS.register("charging_min_time")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import bisect
 
+import numba
 import numpy as np
 
 from evsumo.domain.fleet import Chargers
@@ -67,8 +68,15 @@ class ScheduleThreshold(_HourOfDay):
 
 def available_chargers(chargers: Chargers, alpha: float) -> np.ndarray:
     """The alpha rule: a station is available if free posts > alpha × cars driving there."""
-    free = chargers.posts - chargers.occupancy
-    return free > alpha * chargers.driving_to
+    out = np.empty(chargers.size, bool)
+    _alpha_rule(chargers.posts, chargers.occupancy, chargers.driving_to, float(alpha), out)
+    return out
+
+
+@numba.njit(cache=True)
+def _alpha_rule(posts, occupancy, driving_to, alpha, out):  # pragma: no cover - compiled
+    for j in range(posts.size):     # one loop, where numpy made three calls over the stations
+        out[j] = posts[j] - occupancy[j] > alpha * driving_to[j]
 
 
 @CHARGER_CHOICES.register("closest_available")

@@ -67,7 +67,12 @@ def _nearest(pickup_s, car, best):  # pragma: no cover - compiled
 
 @runtime_checkable
 class AvailableSet(Protocol):
-    """First matching decision (paper §5.1.1): which cars count as available for dispatch."""
+    """First matching decision (paper §5.1.1): which cars count as available for dispatch.
+
+    Optional: a filter on the car state alone may say so with an attribute ``states``, the
+    set of :class:`~evsumo.domain.states.CarState` values it admits; the engine then keeps the
+    mask itself as cars change state instead of calling :meth:`mask` per request.
+    """
 
     def mask(self, fleet: Fleet, now_s: float) -> np.ndarray:
         """A bool mask over the fleet: True for the cars a request may be matched with."""

@@ -71,7 +71,7 @@ def test_cars_to_charge_keeps_the_emptiest_first_in_car_order():
 
 
 @pytest.mark.parametrize("k", [1, 2, 5, 10, 40])
-def test_nearest_k_is_the_lexsort_order_with_ties_and_nan(k):
+def test_nearest_k_is_the_lexsort_order_with_the_kths_ties_and_nan(k):
     rng = np.random.default_rng(k)
     for _ in range(200):
         n = int(rng.integers(k + 1, 300))
@@ -79,7 +79,10 @@ def test_nearest_k_is_the_lexsort_order_with_ties_and_nan(k):
         pickup[rng.random(n) < 0.02] = np.nan
         car = rng.permutation(2101)[:n]
         cand = Candidates(car, pickup, pickup, pickup, np.ones(n, bool))
-        assert cand.nearest(k).tolist() == np.lexsort((car, pickup))[:k].tolist()
+        order = np.lexsort((car, pickup))
+        kth = pickup[order[k - 1]]
+        expected = order[:k].tolist() + [i for i in order[k:].tolist() if pickup[i] == kth]
+        assert cand.nearest(k).tolist() == expected     # the k nearest and every tie of the k-th
 
 
 def test_teleport_where_many_matches_the_per_leg_where():

@@ -29,13 +29,16 @@ class Candidates(NamedTuple):
     feasible: np.ndarray
 
     def nearest(self, k: int) -> np.ndarray:
-        """Indices of the ``k`` cars with the shortest pickup estimate, closest first; equal
-        estimates (cars at one station) in car order."""
+        """Indices of the ``k`` cars with the shortest pickup estimate, closest first, and every
+        car tied with the k-th (cars waiting or charging at one station share an estimate: which
+        of them count must not depend on how cars are numbered); ties in car order."""
         if k >= len(self.car):
             return np.lexsort((self.car, self.pickup_s))
         best = np.empty(k, np.intp)
         _nearest(self.pickup_s, self.car, best)
-        return best
+        tied = np.empty(len(self.car), np.intp)
+        n = _tied_with_last(self.pickup_s, self.car, best, tied)
+        return best if n == 0 else np.concatenate([best, tied[:n]])
 
 
 @numba.njit(cache=True)
@@ -63,6 +66,25 @@ def _nearest(pickup_s, car, best):  # pragma: no cover - compiled
             j -= 1
         best[j] = i
         m = min(m + 1, k)
+
+
+@numba.njit(cache=True)
+def _tied_with_last(pickup_s, car, best, out):  # pragma: no cover - compiled
+    """Into ``out``: the cars outside ``best`` whose estimate equals its last one's, in car
+    order (``best`` holds the k smallest pairs, so they all come after it); their count."""
+    last = best[best.size - 1]
+    t, c = pickup_s[last], car[last]
+    n = 0
+    if t == t:                      # a NaN ties nothing
+        for i in range(pickup_s.size):
+            if pickup_s[i] == t and car[i] > c:
+                j = n
+                while j > 0 and car[out[j - 1]] > car[i]:
+                    out[j] = out[j - 1]
+                    j -= 1
+                out[j] = i
+                n += 1
+    return n
 
 
 @runtime_checkable

@@ -34,11 +34,8 @@ class Candidates(NamedTuple):
         of them count must not depend on how cars are numbered); ties in car order."""
         if k >= len(self.car):
             return np.lexsort((self.car, self.pickup_s))
-        best = np.empty(k, np.intp)
-        _nearest(self.pickup_s, self.car, best)
-        tied = np.empty(len(self.car), np.intp)
-        n = _tied_with_last(self.pickup_s, self.car, best, tied)
-        return best if n == 0 else np.concatenate([best, tied[:n]])
+        out = np.empty(len(self.car), np.intp)
+        return out[:_nearest(self.pickup_s, self.car, k, out)]
 
 
 @numba.njit(cache=True)
@@ -50,41 +47,33 @@ def _before(t, c, u, e):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _nearest(pickup_s, car, best):  # pragma: no cover - compiled
-    """Into ``best``: the indices of its length k (< n) smallest ``(pickup_s, car)`` pairs, in
-    order; one pass that keeps the best k by insertion (k is a request's d; most cars fail the
-    first test). (An array handed back from compiled code costs more than allocating it here.)"""
-    k = best.size
+def _nearest(pickup_s, car, k, out):  # pragma: no cover - compiled
+    """Into ``out``: the indices of the k (< n) smallest ``(pickup_s, car)`` pairs in order,
+    then those of the cars tied with the k-th, in car order; returns how many. The k come from
+    one pass that keeps the best k by insertion (k is a request's d; most cars fail the first
+    test). (An array handed back from compiled code costs more than allocating it here.)"""
     m = 0
     for i in range(pickup_s.size):
         t, c = pickup_s[i], car[i]
-        if m == k and not _before(t, c, pickup_s[best[k - 1]], car[best[k - 1]]):
+        if m == k and not _before(t, c, pickup_s[out[k - 1]], car[out[k - 1]]):
             continue
         j = min(m, k - 1)
-        while j > 0 and _before(t, c, pickup_s[best[j - 1]], car[best[j - 1]]):
-            best[j] = best[j - 1]
+        while j > 0 and _before(t, c, pickup_s[out[j - 1]], car[out[j - 1]]):
+            out[j] = out[j - 1]
             j -= 1
-        best[j] = i
+        out[j] = i
         m = min(m + 1, k)
-
-
-@numba.njit(cache=True)
-def _tied_with_last(pickup_s, car, best, out):  # pragma: no cover - compiled
-    """Into ``out``: the cars outside ``best`` whose estimate equals its last one's, in car
-    order (``best`` holds the k smallest pairs, so they all come after it); their count."""
-    last = best[best.size - 1]
-    t, c = pickup_s[last], car[last]
-    n = 0
+    t, c = pickup_s[out[k - 1]], car[out[k - 1]]
     if t == t:                      # a NaN ties nothing
         for i in range(pickup_s.size):
-            if pickup_s[i] == t and car[i] > c:
-                j = n
-                while j > 0 and car[out[j - 1]] > car[i]:
+            if pickup_s[i] == t and car[i] > c:     # not among the k: after the k-th
+                j = m
+                while j > k and car[out[j - 1]] > car[i]:
                     out[j] = out[j - 1]
                     j -= 1
                 out[j] = i
-                n += 1
-    return n
+                m += 1
+    return m
 
 
 @runtime_checkable

@@ -504,17 +504,19 @@ class Simulation:
         """Run arrivals until the horizon, then let matched trips finish."""
         self.env.process(self.arrivals())
         self.env.process(self.sampler(step_s, progress))
-        # The recorder keeps millions of small tuples alive; with the default thresholds the
-        # cyclic garbage collector rescans them again and again (~8% of a 3-day run).
-        thresholds = gc.get_threshold()
-        gc.set_threshold(100_000, 50, 1000)
+        # The cyclic garbage collector is off during the run: it only rescanned live objects
+        # (~2% of a paper-mode run; ~8% with the default thresholds), since the run's one kind of
+        # cycle, a leg and the callback on its event, is broken by SimPy when the event fires.
+        was_enabled = gc.isenabled()
+        gc.disable()
         try:
             self.env.run(until=horizon_s)
             if self.trips_in_progress:
                 self._drained = self.env.event()
                 self.env.run(until=self._drained)
         finally:
-            gc.set_threshold(*thresholds)
+            if was_enabled:
+                gc.enable()
 
     # -- what the run reports ---------------------------------------------------------------
     def tables(self, trips: pd.DataFrame) -> dict[str, pd.DataFrame]:

@@ -156,10 +156,12 @@ class Recorder:
                    requested_s: np.ndarray) -> pd.DataFrame:
         """``trips`` (the table the run simulated) with each request's outcome, car, and the
         times and miles it was served with and asked for."""
-        names = {int(s): s.name for s in TripState}
+        names = ["NONE"] + [s.name for s in sorted(TripState)]   # by code + 1: -1 is NONE
+        assert [int(s) for s in sorted(TripState)] == list(range(len(TripState)))
         out = trips.copy()
         out["state"] = self.trip_state
-        out["outcome"] = pd.Categorical([names.get(int(s), "NONE") for s in self.trip_state])
+        labels = np.array(names, dtype=object)[self.trip_state.astype(np.intp) + 1]
+        out["outcome"] = pd.Categorical(labels)
         out["reason"] = self.trip_reason
         out["car"] = self.trip_car
         out["pickup_s"] = self.trip_pickup_s

@@ -461,6 +461,7 @@ class Simulation:
         if state == TO_CHARGER:
             leg = f.leg[car]
             result = self.travel.interrupt(leg)
+            leg.done.callbacks.clear()   # its arrival callback would only see it is stale
             self._arrive(car, leg, result, charger=charger, outcome="interrupted")
             ch.driving_to[charger] -= 1
             self._charging_stale = True
@@ -505,8 +506,9 @@ class Simulation:
         self.env.process(self.arrivals())
         self.env.process(self.sampler(step_s, progress))
         # The cyclic garbage collector is off during the run: it only rescanned live objects
-        # (~2% of a paper-mode run; ~8% with the default thresholds), since the run's one kind of
-        # cycle, a leg and the callback on its event, is broken by SimPy when the event fires.
+        # (~2% of a paper-mode run; ~8% with the default thresholds). The run's one kind of
+        # cycle, a leg and the callback on its event, is broken when the event fires (SimPy
+        # drops the callbacks) or the drive is interrupted (an interrupted SUMO leg never fires).
         was_enabled = gc.isenabled()
         gc.disable()
         try:

@@ -508,7 +508,7 @@ class Simulation:
         # The cyclic garbage collector is off during the run: it only rescanned live objects
         # (~2% of a paper-mode run; ~8% with the default thresholds). The run's one kind of
         # cycle, a leg and the callback on its event, is broken when the event fires (SimPy
-        # drops the callbacks) or the drive is interrupted (an interrupted SUMO leg never fires).
+        # drops the callbacks) or the drive is interrupted (a travel model may never fire it).
         was_enabled = gc.isenabled()
         gc.disable()
         try:

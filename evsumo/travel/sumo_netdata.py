@@ -36,7 +36,7 @@ logger = logging.getLogger(__name__)
 
 CACHE_ENV = "EVSUMO_CACHE"
 #: bump when what is cached, or how it is computed, changes
-FORMAT = 2
+FORMAT = 3
 _GRAPH = "graph_"  # prefix of the routing graph's arrays in the file
 _LOCATION = ("netOffset", "convBoundary", "origBoundary", "projParameter")
 

@@ -5,10 +5,11 @@ left out), an arc ``e -> f`` for each connection a passenger car may take, weigh
 time to drive all of ``f``. Edge times are re-read from SUMO (each edge's last-step mean
 speed) at most every ``interval_s`` simulated seconds, when a route or an ETA is asked for:
 an edge SUMO sees slower than free flow gets its observed time, any other edge its free-flow
-time at the vehicles' current mean speed factor. Searches are scipy's Dijkstra: a forward
-tree from a car's edge (its route and its times to many points) or a backward tree to a
-target edge (many cars' times to it); trees are cached per edge until the weights change, so
-the drive of the car an ETA chose reuses the ETA's search. A position is ``(edge, pos)``; the
+time at the vehicles' current mean speed factor. Searches are Dijkstra's
+(:mod:`~evsumo.travel.shortest_path`), stopped once their targets are settled: a forward tree
+from a car's edge (its route and its times to many points) or a backward tree to a target
+edge (many cars' times to it); trees are cached per edge until the weights change, so the
+drive of the car an ETA chose reuses the ETA's search. A position is ``(edge, pos)``; the
 partial first and last edges count pro rata, and a target behind a car on its own edge is
 reached round the block.
 """
@@ -20,21 +21,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from evsumo.errors import EvsumoError
+from evsumo.travel.shortest_path import NO_PRED, search
 
 #: an edge SUMO sees at least this much slower (m/s) than free flow gets its observed time
 _SLOWER_MPS = 0.1
 #: observed speeds are floored here: a stopped queue costs length / this, not infinity
 MIN_SPEED_MPS = 0.5
-_MIN_WEIGHT_S = 1e-3  # scipy's sparse Dijkstra needs positive arc weights
-#: a bounded search stops at SLACK x (straight-line time at the network's top speed) + MARGIN_S;
-#: one that misses a target is repeated at RETRY_FACTOR x that bound, then without bound
-SEARCH_SLACK = 1.6
-SEARCH_MARGIN_S = 60.0
-RETRY_FACTOR = 2.0
-_NO_PRED = -9999  # scipy's predecessor of a source or an unreached node
+_MIN_WEIGHT_S = 1e-3  # Dijkstra needs positive arc weights
+
+_NONE = np.empty(0, np.intp)  # no targets: a complete search
 
 
 @dataclass(eq=False)
@@ -42,9 +39,10 @@ class Tree:
     """A shortest-path tree over the edge graph, from (``forward``) or to ``root``.
 
     ``time[e]``: forward, seconds from the end of ``root`` to the end of ``e``; backward, from
-    the end of ``e`` to the end of ``root`` (``inf``: no path). ``pred[e]``: the node before
-    ``e`` on its path (forward) or after it (backward, towards ``root``); ``-9999`` at the root
-    and where unreached. A search bounded at ``limit`` s leaves farther nodes unreached.
+    the end of ``e`` to the end of ``root`` (``inf``: not settled). ``pred[e]``: the node
+    before ``e`` on its path (forward) or after it (backward, towards ``root``); ``-9999`` at
+    the root and where unsettled. A search stopped at its targets settled every node up to
+    ``limit`` s; ``limit = inf``: it was complete, and an unsettled node has no path.
     """
 
     root: int
@@ -58,7 +56,7 @@ class Tree:
         """Nodes from the root to ``node`` (forward) or from ``node`` to the root (backward)."""
         nodes = [node]
         up = self.pred.item  # a Python int, without a numpy scalar per node
-        while (node := up(node)) != _NO_PRED:
+        while (node := up(node)) != NO_PRED:
             nodes.append(node)
         return nodes[::-1] if self.forward else nodes
 
@@ -72,7 +70,7 @@ class Tree:
             chain = []
             while node not in known:
                 up = int(pred[node])
-                if up == _NO_PRED:  # the root, or unreached
+                if up == NO_PRED:  # the root, or unsettled
                     known[node] = 0.0 if node == self.root else np.inf
                     break
                 chain.append(node)
@@ -114,7 +112,6 @@ class EdgeGraph:
                     cols.append(j)
         self._restore(edge_ids, edge_length, {
             "speed": np.array([net.getEdge(e).getSpeed() for e in ids], float),
-            "end_xy": np.array([net.getEdge(e).getToNode().getCoord()[:2] for e in ids], float),
             "rows": np.asarray(rows, np.intp), "cols": np.asarray(cols, np.intp)})
 
     @classmethod
@@ -126,9 +123,8 @@ class EdgeGraph:
         return graph
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The graph beyond its edges and lengths: edge speeds and ends, connections."""
-        return {"speed": self.speed, "end_xy": self.end_xy,
-                "rows": self._rows, "cols": self._cols}
+        """The graph beyond its edges and lengths: edge speeds and connections."""
+        return {"speed": self.speed, "rows": self._rows, "cols": self._cols}
 
     def _restore(self, edge_ids: Sequence[str] | np.ndarray, edge_length: np.ndarray,
                  arrays: dict[str, np.ndarray]) -> None:
@@ -137,9 +133,6 @@ class EdgeGraph:
         self.index = {e: i for i, e in enumerate(self.id_list)}
         self.length = np.asarray(edge_length, float)
         self.speed = np.asarray(arrays["speed"], float)
-        #: where each edge ends (network x, y in m): straight-line bounds of search radii
-        self.end_xy = np.asarray(arrays["end_xy"], float)
-        self._end_x, self._end_y = self.end_xy[:, 0].tolist(), self.end_xy[:, 1].tolist()
         self._rows, self._cols = arrays["rows"], arrays["cols"]
         rows, cols = self._rows, self._cols
         n = len(self.ids)
@@ -158,47 +151,32 @@ class EdgeGraph:
         """Edge travel times, s (the time to drive each whole edge)."""
         w = np.maximum(np.asarray(seconds, float), _MIN_WEIGHT_S)
         self.weights = w
-        self.top_speed = float((self.length / w).max())
         self._fw.data = w[self._fw.indices]        # arc e -> f costs f
         self._bw.data = w[self._bw_heads]          # reversed arc f -> e costs f
 
-    def search(self, root: int, forward: bool, limit: float = np.inf) -> Tree:
-        """The shortest-path tree from (``forward``) or to ``root``, up to ``limit`` s."""
-        time, pred = dijkstra(self._fw if forward else self._bw, indices=root,
-                              return_predecessors=True, limit=limit)
-        return Tree(root, forward, time, pred, limit)
-
-    def radius(self, root: int, targets: np.ndarray) -> float:
-        """A search limit (s) that reaches ``targets`` from ``root`` in most cases: a
-        multiple of the straight-line time at the top speed of the current weights."""
-        if len(targets) == 1:  # a route: numpy's hypot of two floats, without the arrays
-            t = int(targets[0])
-            far = float(np.hypot(self._end_x[t] - self._end_x[root],
-                                 self._end_y[t] - self._end_y[root]))
-        else:
-            far = float(np.hypot(*(self.end_xy[targets] - self.end_xy[root]).T).max(initial=0.0))
-        return SEARCH_SLACK * far / self.top_speed + SEARCH_MARGIN_S
+    def search(self, root: int, forward: bool, targets: np.ndarray = _NONE,
+               every: bool = True) -> Tree:
+        """The shortest-path tree from (``forward``) or to ``root``, stopped once every one
+        of ``targets`` (``every``) or one of them is settled; complete without targets."""
+        csr = self._fw if forward else self._bw
+        time, pred, reach = search(csr.indptr, csr.indices, csr.data, root, targets, every)
+        return Tree(root, forward, time, pred, reach)
 
 
 class FleetRouter:
     """Routes and ETAs between road positions on edge times refreshed every ``interval_s``."""
 
-    def __init__(self, graph: EdgeGraph, interval_s: float, cache_trees: int = 128,
-                 bounded: bool = True):
-        """``bounded``: searches stop near their targets (:meth:`EdgeGraph.radius`) and are
-        repeated farther, then without bound, for a target they miss; False: every search is
-        complete."""
+    def __init__(self, graph: EdgeGraph, interval_s: float, cache_trees: int = 128):
+        """``cache_trees``: how many search trees are kept until the weights change."""
         if not interval_s > 0:
             raise EvsumoError(f"routing: the weight update interval must be > 0 s, got "
                               f"{interval_s!r}")
         self.graph = graph
         self.interval_s = float(interval_s)
         self.cache_trees = int(cache_trees)
-        self.bounded = bool(bounded)
         self._trees: dict[tuple[int, bool], Tree] = {}
         self._updated_s = -np.inf
-        self.counters = {"route_searches": 0, "route_searches_repeated": 0,
-                         "route_tree_reuses": 0, "weight_updates": 0}
+        self.counters = {"route_searches": 0, "route_tree_reuses": 0, "weight_updates": 0}
 
     # ------------------------------------------------------------------ weights
 
@@ -229,25 +207,17 @@ class FleetRouter:
 
     def tree(self, edge: int, forward: bool, targets: np.ndarray, every: bool = True) -> Tree:
         """A tree from (``forward``) or to ``edge`` that reaches ``targets`` (``every``) or
-        one of them if any path does: the cached one, or a new search."""
+        one of them if any path does: the cached one, or a new search stopped there."""
         key = (edge, forward)
         found = self._trees.get(key)
         if found is not None and _reaches(found, targets, every):
             self.counters["route_tree_reuses"] += 1
             return found
-        limit = np.inf
-        if found is None and self.bounded:
-            limit = self.graph.radius(edge, targets)
         self._trees.pop(key, None)
         if len(self._trees) >= self.cache_trees:
             del self._trees[next(iter(self._trees))]  # the oldest
         self.counters["route_searches"] += 1
-        found = self.graph.search(edge, forward, limit)
-        if not _reaches(found, targets, every):
-            self.counters["route_searches_repeated"] += 1
-            found = self.graph.search(edge, forward, limit * RETRY_FACTOR)
-            if not _reaches(found, targets, every):
-                found = self.graph.search(edge, forward)
+        found = self.graph.search(edge, forward, targets, every)
         self._trees[key] = found
         return found
 
@@ -378,7 +348,7 @@ class FleetRouter:
 
 def _reaches(tree: Tree, targets: np.ndarray, every: bool) -> bool:
     """Whether ``tree`` settles ``targets`` (every one, or any): always true of a complete
-    search, whose unreached nodes have no path."""
+    search, whose unsettled nodes have no path."""
     if tree.limit == np.inf or targets.size == 0:
         return True
     if targets.size == 1:  # a route's target: one comparison, not three numpy calls

@@ -119,6 +119,10 @@ class EdgeSpeedFactors:
         self._cells: list[int] = []
         self._applied: list[float] = []
         self._hour: int | None = None
+        self._ids: Sequence[str] | None = None  # edge_factors' last edges, their cells,
+        self._id_cells: list[int] = []               # and their factors in one hour
+        self._factors_hour: int | None = None
+        self._factors = np.ones(0)
 
     @classmethod
     def from_profile(cls, profile, start_hour: float = 0.0) -> EdgeSpeedFactors:
@@ -138,18 +142,19 @@ class EdgeSpeedFactors:
         """The hour's factor (before the cells' factors) at SUMO time ``sumo_time_s``."""
         return self.base[self._local_hour(sumo_time_s)]
 
-    def edge_factor(self, edge: str, sumo_time_s: float) -> float:
-        """The total factor of ``edge`` at SUMO time ``sumo_time_s``."""
-        hour = self._local_hour(sumo_time_s)
-        cell = self.edge_cell.get(edge, -1)
-        return self.base[hour] * (self.table[cell][self.hour_group[hour]] if cell >= 0 else 1.0)
-
     def edge_factors(self, edge_ids: Sequence[str], sumo_time_s: float) -> np.ndarray:
-        """The total factor of each of ``edge_ids`` at ``sumo_time_s`` (for routing weights)."""
+        """The total factor of each of ``edge_ids`` at ``sumo_time_s`` (for routing weights);
+        kept for the next call with the same ``edge_ids`` object in the same hour."""
         hour = self._local_hour(sumo_time_s)
-        base, group = self.base[hour], self.hour_group[hour]
-        return np.array([base * (self.table[c][group] if (c := self.edge_cell.get(e, -1)) >= 0
-                                 else 1.0) for e in edge_ids])
+        if self._ids is not edge_ids:
+            self._ids, self._id_cells = edge_ids, [self.edge_cell.get(e, -1) for e in edge_ids]
+            self._factors_hour = None
+        if self._factors_hour != hour:
+            base, group = self.base[hour], self.hour_group[hour]
+            self._factors = np.array([base * (self.table[c][group] if c >= 0 else 1.0)
+                                      for c in self._id_cells])
+            self._factors_hour = hour
+        return self._factors
 
     def apply(self, sumo, sumo_time_s: float, types: Sequence[str]) -> None:
         """Set the edges' maximum speeds through ``sumo`` when the local hour changes (only the

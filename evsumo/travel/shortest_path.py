@@ -1,0 +1,119 @@
+"""Dijkstra's search over a CSR graph as one compiled loop (numba), stopping at its targets.
+
+scipy's ``csgraph.dijkstra`` costs about 90 µs a call before it settles a node (its
+Python-level checks), and it cannot stop once a target is settled, only at a distance
+bound. This search settles nodes in order of (time, node index) with a binary heap and stops
+as soon as the targets it was asked for are settled, so it settles no node farther than the
+last of them. Times are those of any Dijkstra (each node's time is its predecessor's plus the
+arc weight, in float64); among paths of exactly equal time the predecessor is the one settled
+first, the lowest index among equals.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+#: the predecessor of the root and of a node left unsettled (scipy's convention)
+NO_PRED = -9999
+
+
+@numba.njit(cache=True, inline="always")
+def _before(ta, a, tb, b):  # pragma: no cover - compiled
+    """Whether node ``a`` at time ``ta`` comes off the heap before node ``b`` at ``tb``."""
+    return ta < tb or (ta == tb and a < b)
+
+
+@numba.njit(cache=True)
+def _search(indptr, indices, weights, root, targets, every, time, pred):  # pragma: no cover
+    """Settle nodes from ``root`` until every one of ``targets`` (``every``) or one is
+    settled, or every reachable node is; fills ``time`` (inf: unsettled) and ``pred``.
+    Returns the time of the last node settled when it stopped early, inf when the search was
+    complete."""
+    n = indptr.size - 1
+    time[:] = np.inf
+    pred[:] = NO_PRED
+    state = np.zeros(n, np.uint8)  # 0: unseen, 1: in the heap, 2: settled, +4: a target
+    left = 0
+    for t in targets:
+        if state[t] == 0:
+            state[t] = 4
+            left += 1
+    if not every:
+        left = min(left, 1)
+    slot = np.empty(n, np.int64)  # a node's place in the heap
+    node = np.empty(n, np.int64)  # the heap: nodes and their times, side by side
+    key = np.empty(n)
+    size = 1
+    node[0], key[0], slot[root], time[root] = root, 0.0, 0, 0.0
+    state[root] |= 1
+    while size:
+        u, tu = node[0], key[0]
+        size -= 1
+        if size:  # the last leaf to the top, sifted down
+            x, tx = node[size], key[size]
+            i = 0
+            while True:
+                c = 2 * i + 1
+                if c >= size:
+                    break
+                if c + 1 < size and _before(key[c + 1], node[c + 1], key[c], node[c]):
+                    c += 1
+                if not _before(key[c], node[c], tx, x):
+                    break
+                node[i], key[i] = node[c], key[c]
+                slot[node[i]] = i
+                i = c
+            node[i], key[i] = x, tx
+            slot[x] = i
+        state[u] = (state[u] & 4) | 2
+        if state[u] & 4:
+            left -= 1
+            if left == 0:
+                for v in node[:size]:  # tentative times are not shortest ones
+                    time[v] = np.inf
+                    pred[v] = NO_PRED
+                return tu
+        for k in range(indptr[u], indptr[u + 1]):
+            v = indices[k]
+            s = state[v] & 3
+            if s == 2:
+                continue
+            tv = tu + weights[k]
+            if s == 0:
+                state[v] |= 1
+                i = size
+                size += 1
+            elif tv < time[v]:
+                i = slot[v]
+            else:
+                continue
+            time[v], pred[v] = tv, u
+            while i > 0:  # sift v up
+                p = (i - 1) // 2
+                if not _before(tv, v, key[p], node[p]):
+                    break
+                node[i], key[i] = node[p], key[p]
+                slot[node[i]] = i
+                i = p
+            node[i], key[i] = v, tv
+            slot[v] = i
+    return np.inf
+
+
+def search(indptr: np.ndarray, indices: np.ndarray, weights: np.ndarray, root: int,
+           targets: np.ndarray, every: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
+    """Shortest-path tree from ``root`` over the CSR arrays (``weights[k]``: the cost of arc
+    ``k``, > 0), stopped once every one of ``targets`` (``every``) or one of them is settled.
+
+    Returns ``(time, pred, reach)``: each settled node's time and predecessor (``inf`` and
+    :data:`NO_PRED` where unsettled; :data:`NO_PRED` at the root), and ``reach``, the time
+    up to which the tree is complete (``inf``: every reachable node was settled, so an
+    unsettled node has no path). With no targets the search is complete.
+    """
+    n = indptr.size - 1
+    time = np.empty(n)
+    pred = np.empty(n, np.int32)
+    reach = _search(indptr, indices, weights, int(root), np.asarray(targets, np.int64),
+                    bool(every), time, pred)
+    return time, pred, float(reach)

@@ -201,6 +201,19 @@ def test_edge_speeds_change_with_the_hour(grid: Path):
     assert seen == pytest.approx([2.0 * free, 1.0 * free])
 
 
+def test_edge_factors_follow_the_hour_and_the_edges_asked_for():
+    hour_group = [0] * 12 + [1] * 12
+    base = [1.0] * 9 + [0.5] * 15
+    factors = EdgeSpeedFactors({"a": 0, "b": 1}, base, [[2.0, 3.0], [1.0, 0.25]], hour_group,
+                               start_hour=8.0)
+    ids = np.array(["a", "b", "c"])  # c: no cell, factor 1 x the hour's
+    assert factors.edge_factors(ids, 0.0).tolist() == [2.0, 1.0, 1.0]          # 08:00
+    assert factors.edge_factors(ids, 1800.0).tolist() == [2.0, 1.0, 1.0]       # 08:30
+    assert factors.edge_factors(ids, 3600.0).tolist() == [1.0, 0.5, 0.5]       # 09:00
+    assert factors.edge_factors(ids, 4 * 3600.0).tolist() == [1.5, 0.125, 0.5]  # 12:00
+    assert factors.edge_factors(ids[::-1], 4 * 3600.0).tolist() == [0.5, 0.125, 1.5]
+
+
 # ---------------------------------------------------------------- the profile file
 
 

@@ -24,6 +24,39 @@ def _before(ta, a, tb, b):  # pragma: no cover - compiled
     return ta < tb or (ta == tb and a < b)
 
 
+@numba.njit(cache=True, inline="always")
+def _sift_down(node, key, slot, size, x, tx):  # pragma: no cover - compiled
+    """Put node ``x`` (time ``tx``) at the top of the heap of ``size`` and sift it down."""
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and _before(key[c + 1], node[c + 1], key[c], node[c]):
+            c += 1
+        if not _before(key[c], node[c], tx, x):
+            break
+        node[i], key[i] = node[c], key[c]
+        slot[node[i]] = i
+        i = c
+    node[i], key[i] = x, tx
+    slot[x] = i
+
+
+@numba.njit(cache=True, inline="always")
+def _sift_up(node, key, slot, i, v, tv):  # pragma: no cover - compiled
+    """Put node ``v`` (time ``tv``) at heap place ``i`` and sift it up."""
+    while i > 0:
+        p = (i - 1) // 2
+        if not _before(tv, v, key[p], node[p]):
+            break
+        node[i], key[i] = node[p], key[p]
+        slot[node[i]] = i
+        i = p
+    node[i], key[i] = v, tv
+    slot[v] = i
+
+
 @numba.njit(cache=True)
 def _search(indptr, indices, weights, root, targets, every, time, pred):  # pragma: no cover
     """Settle nodes from ``root`` until every one of ``targets`` (``every``) or one is
@@ -50,22 +83,8 @@ def _search(indptr, indices, weights, root, targets, every, time, pred):  # prag
     while size:
         u, tu = node[0], key[0]
         size -= 1
-        if size:  # the last leaf to the top, sifted down
-            x, tx = node[size], key[size]
-            i = 0
-            while True:
-                c = 2 * i + 1
-                if c >= size:
-                    break
-                if c + 1 < size and _before(key[c + 1], node[c + 1], key[c], node[c]):
-                    c += 1
-                if not _before(key[c], node[c], tx, x):
-                    break
-                node[i], key[i] = node[c], key[c]
-                slot[node[i]] = i
-                i = c
-            node[i], key[i] = x, tx
-            slot[x] = i
+        if size:  # the last leaf to the top
+            _sift_down(node, key, slot, size, node[size], key[size])
         state[u] = (state[u] & 4) | 2
         if state[u] & 4:
             left -= 1
@@ -89,15 +108,7 @@ def _search(indptr, indices, weights, root, targets, every, time, pred):  # prag
             else:
                 continue
             time[v], pred[v] = tv, u
-            while i > 0:  # sift v up
-                p = (i - 1) // 2
-                if not _before(tv, v, key[p], node[p]):
-                    break
-                node[i], key[i] = node[p], key[p]
-                slot[node[i]] = i
-                i = p
-            node[i], key[i] = v, tv
-            slot[v] = i
+            _sift_up(node, key, slot, i, v, tv)
     return np.inf
 
 

@@ -25,36 +25,35 @@ def _before(ta, a, tb, b):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, inline="always")
+def _place(node, key, slot, i, v, tv):  # pragma: no cover - compiled
+    """Put node ``v`` (time ``tv``) at heap place ``i``."""
+    node[i], key[i] = v, tv
+    slot[v] = i
+
+
+@numba.njit(cache=True, inline="always")
 def _sift_down(node, key, slot, size, x, tx):  # pragma: no cover - compiled
     """Put node ``x`` (time ``tx``) at the top of the heap of ``size`` and sift it down."""
     i = 0
-    while True:
+    while 2 * i + 1 < size:
         c = 2 * i + 1
-        if c >= size:
-            break
         if c + 1 < size and _before(key[c + 1], node[c + 1], key[c], node[c]):
             c += 1
         if not _before(key[c], node[c], tx, x):
             break
-        node[i], key[i] = node[c], key[c]
-        slot[node[i]] = i
+        _place(node, key, slot, i, node[c], key[c])
         i = c
-    node[i], key[i] = x, tx
-    slot[x] = i
+    _place(node, key, slot, i, x, tx)
 
 
 @numba.njit(cache=True, inline="always")
 def _sift_up(node, key, slot, i, v, tv):  # pragma: no cover - compiled
     """Put node ``v`` (time ``tv``) at heap place ``i`` and sift it up."""
-    while i > 0:
+    while i > 0 and _before(tv, v, key[(i - 1) // 2], node[(i - 1) // 2]):
         p = (i - 1) // 2
-        if not _before(tv, v, key[p], node[p]):
-            break
-        node[i], key[i] = node[p], key[p]
-        slot[node[i]] = i
+        _place(node, key, slot, i, node[p], key[p])
         i = p
-    node[i], key[i] = v, tv
-    slot[v] = i
+    _place(node, key, slot, i, v, tv)
 
 
 @numba.njit(cache=True)

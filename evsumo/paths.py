@@ -15,12 +15,20 @@ from pathlib import Path
 from evsumo.errors import EvsumoError
 
 DATA_ENV = "EVSUMO_DATA"
+CACHE_ENV = "EVSUMO_CACHE"
 
 
 def data_dir() -> Path | None:
     """The data folder, ``$EVSUMO_DATA``, or None when it is not set."""
     root = os.environ.get(DATA_ENV)
     return Path(root).expanduser() if root else None
+
+
+def cache_dir(kind: str) -> Path:
+    """Where evsumo keeps what it builds or downloads of one ``kind`` (``"tlc"``, ``"roads"``,
+    ``"zones"``): ``$EVSUMO_CACHE/KIND``, or ``~/.cache/evsumo/KIND``."""
+    root = os.environ.get(CACHE_ENV)
+    return (Path(root).expanduser() if root else Path.home() / ".cache" / "evsumo") / kind
 
 
 def places(path: str | Path, base: Path, data: Path | None) -> list[Path]:

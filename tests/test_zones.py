@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 import shapely
 
-from evsumo.demand.zones import TaxiZones, find_zones_file
+from evsumo.demand.zones import TaxiZones, cache_file, find_zones_file
 from evsumo.errors import EvsumoError
 
 
@@ -98,3 +98,32 @@ def test_find_zones_file(data_dir, tmp_path, monkeypatch):
     (tmp_path / "bad.geojson").write_text("{not json")
     with pytest.raises(EvsumoError, match="cannot read taxi zones"):
         TaxiZones.load(tmp_path / "bad.geojson")
+
+
+def test_zones_come_back_from_the_cache_bit_for_bit(data_dir, tmp_path, monkeypatch):
+    monkeypatch.setenv("EVSUMO_CACHE", str(tmp_path / "cache"))
+    path = data_dir / "tlc" / "taxi_zones" / "taxi_zones.geojson"
+    first = TaxiZones.load(path)
+    cached = cache_file(path)
+    assert cached.is_file() and cached.parent == tmp_path / "cache" / "zones"
+    again = TaxiZones.load(path)
+    assert again.names.tolist() == first.names.tolist()
+    assert again.boroughs.tolist() == first.boroughs.tolist()
+    np.testing.assert_array_equal(again.ids, first.ids)
+    assert shapely.to_wkb(again.geometries).tolist() == shapely.to_wkb(first.geometries).tolist()
+    for ours, theirs in zip(again._triangles, first._triangles, strict=True):
+        np.testing.assert_array_equal(ours, theirs)
+    zones = np.array([4, 13, 100, 261] * 50)
+    for a, b in zip(again.sample_points(zones, np.random.default_rng(3)),
+                    first.sample_points(zones, np.random.default_rng(3)), strict=True):
+        np.testing.assert_array_equal(a, b)
+    cached.write_bytes(b"not an npz")  # damaged: rebuilt from the file
+    assert TaxiZones.load(path).names.tolist() == first.names.tolist()
+    assert np.load(cached)["ids"].size == len(first)
+
+
+def test_zones_load_when_the_cache_cannot_be_written(data_dir, tmp_path, monkeypatch):
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    monkeypatch.setenv("EVSUMO_CACHE", str(blocked))  # the cache folder cannot be made
+    assert len(TaxiZones.load(data_dir / "tlc" / "taxi_zones" / "taxi_zones.geojson")) == 263

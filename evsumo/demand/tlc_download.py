@@ -24,21 +24,21 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
+from evsumo import paths
 from evsumo.demand.tlc import check_columns
 from evsumo.errors import EvsumoError
+from evsumo.paths import CACHE_ENV
 from evsumo.scenario.tlc_month import parse_month
 
 BASE_URL = "https://d37ci6vzurychx.cloudfront.net/trip-data"
 BASE_URL_ENV = "EVSUMO_TLC_URL"
-CACHE_ENV = "EVSUMO_CACHE"
 TIMEOUT_S = 60.0
 _CHUNK = 1 << 20
 
 
 def cache_dir() -> Path:
     """Where downloaded TLC files are kept: ``$EVSUMO_CACHE/tlc`` or ``~/.cache/evsumo/tlc``."""
-    root = os.environ.get(CACHE_ENV)
-    return (Path(root).expanduser() if root else Path.home() / ".cache" / "evsumo") / "tlc"
+    return paths.cache_dir("tlc")
 
 
 def file_name(kind: str, month: str) -> str:

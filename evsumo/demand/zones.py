@@ -8,11 +8,19 @@ Ids 264 ("Unknown") and 265 ("Outside of NYC") have no polygon.
 Points are sampled exactly uniformly in (lon, lat) inside a zone: each polygon is split once into
 constrained Delaunay triangles, a triangle is drawn with probability proportional to its area and
 a point is drawn uniformly inside it, all vectorised over the requested zone ids.
+
+Reading the zone file and triangulating its polygons takes ~1.2 CPU s, at every run start with
+TLC demand; :meth:`TaxiZones.load` keeps the result in ``$EVSUMO_CACHE/zones`` (one ``.npz``
+per file content, shapely version and format) and reads it back in a few hundredths of a
+second, with the same coordinates and triangles bit for bit. A cache file that cannot be read
+is rebuilt; one that cannot be written is skipped.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
 import os
 import struct
 from dataclasses import dataclass, field
@@ -22,9 +30,17 @@ import numpy as np
 import shapely
 from shapely.errors import ShapelyError
 
+from evsumo import paths
 from evsumo.errors import EvsumoError
+from evsumo.output.atomic import atomic_path
+
+logger = logging.getLogger(__name__)
 
 ZONE_FILE_NAMES = ("taxi_zones.geojson", "taxi_zones.shp")
+#: bump when what is cached of a zone file, or how it is computed, changes
+CACHE_FORMAT = 1
+_TRIANGLES = ("origin_x", "origin_y", "edge1_x", "edge1_y", "edge2_x", "edge2_y", "cum_area",
+              "first")
 
 
 def find_zones_file(path: str | Path | None = None) -> Path:
@@ -84,6 +100,22 @@ class TaxiZones:
         """Load from a GeoJSON or shapefile (or a folder / ``$EVSUMO_DATA``, see
         :func:`find_zones_file`)."""
         path = find_zones_file(path)
+        cached = cache_file(path)
+        try:
+            return cls._read_cache(cached)
+        except FileNotFoundError:
+            pass
+        except (OSError, ValueError, KeyError, EOFError, ShapelyError) as exc:
+            logger.info("rebuilding the taxi-zone cache %s (%s)", cached, exc)
+        zones = cls._read(path)
+        try:
+            zones._write_cache(cached)
+        except (OSError, ValueError) as exc:
+            logger.info("taxi-zone cache not written (%s); the next run reads the file again", exc)
+        return zones
+
+    @classmethod
+    def _read(cls, path: Path) -> TaxiZones:
         try:
             if path.suffix.lower() == ".shp":
                 names, boroughs, geoms = _read_shapefile(path)
@@ -95,6 +127,28 @@ class TaxiZones:
         if not geoms:
             raise EvsumoError(f"{path}: no zones")
         return cls.from_geometries(np.arange(1, len(geoms) + 1), names, boroughs, geoms)
+
+    def _write_cache(self, path: Path) -> None:
+        wkb = shapely.to_wkb(self.geometries)
+        sizes = np.array([len(w) for w in wkb], np.int64)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as part, open(part, "wb") as fh:
+            np.savez(fh, ids=self.ids, names=self.names.astype(str),
+                     boroughs=self.boroughs.astype(str), wkb_sizes=sizes,
+                     wkb=np.frombuffer(b"".join(wkb), np.uint8),
+                     **dict(zip(_TRIANGLES, self._triangles, strict=True)))
+
+    @classmethod
+    def _read_cache(cls, path: Path) -> TaxiZones:
+        with np.load(path, allow_pickle=False) as saved:
+            blob, sizes = saved["wkb"].tobytes(), saved["wkb_sizes"]
+            ends = np.cumsum(sizes).tolist()
+            wkb = [blob[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+            geoms = shapely.from_wkb(np.array(wkb, dtype=object))
+            shapely.prepare(geoms)
+            return cls(ids=saved["ids"], names=saved["names"].astype(object),
+                       boroughs=saved["boroughs"].astype(object), geometries=geoms,
+                       _triangles=tuple(saved[name] for name in _TRIANGLES))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -192,6 +246,18 @@ class TaxiZones:
         first = np.unique(point_idx, return_index=True)[1]
         out[point_idx[first]] = self.ids[zone_idx[first]]
         return out
+
+
+def cache_file(path: Path) -> Path:
+    """The cache file of a zone file's content (a shapefile with its ``.dbf`` and ``.prj``)."""
+    digest = hashlib.sha256()
+    parts = [path, path.with_suffix(".dbf"), path.with_suffix(".prj")] \
+        if path.suffix.lower() == ".shp" else [path]
+    for part in parts:
+        if part.is_file():
+            digest.update(part.read_bytes())
+    name = f"{digest.hexdigest()[:24]}-shapely{shapely.__version__}-v{CACHE_FORMAT}.npz"
+    return paths.cache_dir("zones") / name
 
 
 def _triangulate(geoms: np.ndarray) -> tuple[np.ndarray, ...]:

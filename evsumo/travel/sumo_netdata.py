@@ -16,7 +16,6 @@ import gzip
 import hashlib
 import json
 import logging
-import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib.metadata import version
@@ -25,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from evsumo import paths
 from evsumo.errors import EvsumoError
 from evsumo.network.load import net_region, read_net
 from evsumo.output.atomic import atomic_path
@@ -34,7 +34,6 @@ from evsumo.travel.sumo_snap import RoadIndex
 
 logger = logging.getLogger(__name__)
 
-CACHE_ENV = "EVSUMO_CACHE"
 #: bump when what is cached, or how it is computed, changes
 FORMAT = 3
 _GRAPH = "graph_"  # prefix of the routing graph's arrays in the file
@@ -54,8 +53,7 @@ class NetData:
 
 def cache_dir() -> Path:
     """Where network data is cached: ``$EVSUMO_CACHE/roads`` or ``~/.cache/evsumo/roads``."""
-    root = os.environ.get(CACHE_ENV)
-    return (Path(root).expanduser() if root else Path.home() / ".cache" / "evsumo") / "roads"
+    return paths.cache_dir("roads")
 
 
 def cache_file(net_file: Path) -> Path:

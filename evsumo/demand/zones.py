@@ -25,6 +25,7 @@ import os
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import shapely
@@ -130,13 +131,14 @@ class TaxiZones:
 
     def _write_cache(self, path: Path) -> None:
         wkb = shapely.to_wkb(self.geometries)
-        sizes = np.array([len(w) for w in wkb], np.int64)
+        arrays: dict[str, Any] = dict(zip(_TRIANGLES, self._triangles, strict=True))
+        arrays.update(ids=self.ids, names=self.names.astype(str),
+                      boroughs=self.boroughs.astype(str),
+                      wkb_sizes=np.array([len(w) for w in wkb], np.int64),
+                      wkb=np.frombuffer(b"".join(wkb), np.uint8))
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as part, open(part, "wb") as fh:
-            np.savez(fh, ids=self.ids, names=self.names.astype(str),
-                     boroughs=self.boroughs.astype(str), wkb_sizes=sizes,
-                     wkb=np.frombuffer(b"".join(wkb), np.uint8),
-                     **dict(zip(_TRIANGLES, self._triangles, strict=True)))
+            np.savez(fh, **arrays)
 
     @classmethod
     def _read_cache(cls, path: Path) -> TaxiZones:

@@ -8,7 +8,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse import random as sparse_random
 from scipy.sparse.csgraph import dijkstra
 
-from evsumo.travel.shortest_path import NO_PRED, search
+from evsumo.travel.shortest_path import NO_PRED, path_lengths, search
 
 
 @pytest.fixture(scope="module")
@@ -68,3 +68,35 @@ def test_ties_go_to_the_lowest_node_settled_first():
     assert pred.tolist() == [NO_PRED, 0, 0, 1]
     time, pred, reach = _search(g, 0, [0])  # the root itself: settled at once
     assert reach == 0.0 and np.isfinite(time).sum() == 1
+
+
+def _walk(pred, length, forward, root, node):
+    """The path length by a plain walk to the root (the order path_lengths sums in)."""
+    chain = []
+    while node != root:
+        if pred[node] == NO_PRED:
+            return np.inf
+        chain.append(node)
+        node = pred[node]
+    total = 0.0
+    for v in reversed(chain):
+        total += length[v] if forward else length[pred[v]]
+    return total
+
+
+def test_path_lengths_sum_along_the_tree(graph):
+    length = np.random.default_rng(9).uniform(5.0, 300.0, graph.shape[0])
+    back = graph.T.tocsr()
+    for g, forward in ((graph, True), (back, False)):
+        for root in (0, 17, 230):
+            _, pred, _ = _search(g, root, [5, 77, 301])  # stopped early: some unsettled
+            known = np.full(len(pred), np.nan)
+            nodes = np.arange(len(pred), dtype=np.int64)
+            out = np.empty(len(nodes))
+            path_lengths(pred, length, forward, root, nodes, known, out)
+            expected = [_walk(pred, length, forward, root, v) for v in nodes]
+            np.testing.assert_array_equal(out, expected)
+            assert out[root] == 0.0 and np.isinf(out[(pred == NO_PRED) & (nodes != root)]).all()
+            again = np.empty(3)  # a second call answers from what the first kept
+            path_lengths(pred, length, forward, root, nodes[:3], known, again)
+            np.testing.assert_array_equal(again, out[:3])

@@ -6,7 +6,8 @@ bound. This search settles nodes in order of (time, node index) with a binary he
 as soon as the targets it was asked for are settled, so it settles no node farther than the
 last of them. Times are those of any Dijkstra (each node's time is its predecessor's plus the
 arc weight, in float64); among paths of exactly equal time the predecessor is the one settled
-first, the lowest index among equals.
+first, the lowest index among equals. :func:`path_lengths` sums another arc attribute (metres)
+along the tree's paths.
 """
 
 from __future__ import annotations
@@ -109,6 +110,32 @@ def _search(indptr, indices, weights, root, targets, every, time, pred):  # prag
             time[v], pred[v] = tv, u
             _sift_up(node, key, slot, i, v, tv)
     return np.inf
+
+
+@numba.njit(cache=True)
+def path_lengths(pred, length, forward, root, nodes, known, out):  # pragma: no cover
+    """Into ``out``: the length of the tree path of each of ``nodes`` (``pred`` from
+    :func:`search`), the root excluded, each node's own ``length`` counted on a forward tree
+    and its successor's on a backward one; ``inf`` where unsettled. ``known`` (nan: not yet)
+    keeps every node's figure for the next call, since paths share their ends near the root."""
+    stack = np.empty(pred.size, np.int64)
+    for i in range(nodes.size):
+        node = nodes[i]
+        m = 0
+        while np.isnan(known[node]):
+            up = pred[node]
+            if up == NO_PRED:  # the root, or unsettled
+                known[node] = 0.0 if node == root else np.inf
+                break
+            stack[m] = node
+            m += 1
+            node = up
+        total = known[node]
+        for j in range(m - 1, -1, -1):
+            v = stack[j]
+            total += length[v] if forward else length[pred[v]]
+            known[v] = total
+        out[i] = known[nodes[i]]
 
 
 def search(indptr: np.ndarray, indices: np.ndarray, weights: np.ndarray, root: int,

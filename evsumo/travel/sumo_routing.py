@@ -23,7 +23,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 
 from evsumo.errors import EvsumoError
-from evsumo.travel.shortest_path import NO_PRED, search
+from evsumo.travel.shortest_path import NO_PRED, path_lengths, search
 
 #: an edge SUMO sees at least this much slower (m/s) than free flow gets its observed time
 _SLOWER_MPS = 0.1
@@ -50,7 +50,7 @@ class Tree:
     time: np.ndarray
     pred: np.ndarray
     limit: float = np.inf
-    _known: dict[int, float] = field(default_factory=dict, repr=False)  # node -> metres
+    _known: np.ndarray | None = field(default=None, repr=False)  # metres per node, nan: not yet
 
     def path(self, node: int) -> list[int]:
         """Nodes from the root to ``node`` (forward) or from ``node`` to the root (backward)."""
@@ -64,22 +64,11 @@ class Tree:
         """Length (m) of the tree paths of ``nodes``, the root excluded (forward: each node's
         own length included; backward: excluded); ``inf`` where unreached. Paths share their
         ends near the root, so each node's figure is kept for the next call."""
-        known, pred, forward = self._known, self.pred, self.forward
+        if self._known is None:
+            self._known = np.full(len(self.pred), np.nan)
         out = np.empty(len(nodes))
-        for i, node in enumerate(nodes.tolist()):
-            chain = []
-            while node not in known:
-                up = int(pred[node])
-                if up == NO_PRED:  # the root, or unsettled
-                    known[node] = 0.0 if node == self.root else np.inf
-                    break
-                chain.append(node)
-                node = up
-            total = known[node]
-            for v in reversed(chain):
-                total += length[v] if forward else length[int(pred[v])]
-                known[v] = total
-            out[i] = known[nodes[i]]
+        path_lengths(self.pred, length, self.forward, self.root,
+                     np.asarray(nodes, np.int64), self._known, out)
         return out
 
 

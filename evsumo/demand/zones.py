@@ -110,7 +110,7 @@ class TaxiZones:
             logger.info("rebuilding the taxi-zone cache %s (%s)", cached, exc)
         zones = cls._read(path)
         try:
-            zones._write_cache(cached)
+            cls._write_cache(zones, cached)
         except (OSError, ValueError) as exc:
             logger.info("taxi-zone cache not written (%s); the next run reads the file again", exc)
         return zones

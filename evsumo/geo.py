@@ -41,24 +41,28 @@ def haversine_mi(lat0, lon0, lat1, lon1) -> np.ndarray:
 # ``math.radians`` is ``x * (pi / 180)`` in CPython and in numba alike, and squares are products
 # (CPython's ``x ** 2`` calls libm's pow, which numba's compiler turns into a product): the
 # kernels' bits equal haversine_mi_scalar's.
+@numba.njit(cache=True, inline="always")
+def _haversine(p0, p1, cos1, dlon_deg):  # pragma: no cover - compiled
+    """haversine_mi_scalar's formula from the latitudes in radians, ``cos(p1)`` and the
+    longitude difference in degrees."""
+    s_lat, s_lon = math.sin((p1 - p0) / 2), math.sin(math.radians(dlon_deg) / 2)
+    a = s_lat * s_lat + math.cos(p0) * cos1 * (s_lon * s_lon)
+    return 2 * EARTH_RADIUS_MI * math.asin(math.sqrt(min(1.0, max(0.0, a))))
+
+
 @numba.njit(cache=True)
 def _haversine_to_point(lat0, lon0, lat1, lon1, out):  # pragma: no cover - compiled
     p1 = math.radians(lat1)
     cos1 = math.cos(p1)
     for i in range(lat0.size):
-        p0 = math.radians(lat0[i])
-        s_lat, s_lon = math.sin((p1 - p0) / 2), math.sin(math.radians(lon1 - lon0[i]) / 2)
-        a = s_lat * s_lat + math.cos(p0) * cos1 * (s_lon * s_lon)
-        out[i] = 2 * EARTH_RADIUS_MI * math.asin(math.sqrt(min(1.0, max(0.0, a))))
+        out[i] = _haversine(math.radians(lat0[i]), p1, cos1, lon1 - lon0[i])
 
 
 @numba.njit(cache=True)
 def _haversine_pairs(lat0, lon0, lat1, lon1, out):  # pragma: no cover - compiled
     for i in range(lat0.size):
-        p0, p1 = math.radians(lat0[i]), math.radians(lat1[i])
-        s_lat, s_lon = math.sin((p1 - p0) / 2), math.sin(math.radians(lon1[i] - lon0[i]) / 2)
-        a = s_lat * s_lat + math.cos(p0) * math.cos(p1) * (s_lon * s_lon)
-        out[i] = 2 * EARTH_RADIUS_MI * math.asin(math.sqrt(min(1.0, max(0.0, a))))
+        p1 = math.radians(lat1[i])
+        out[i] = _haversine(math.radians(lat0[i]), p1, math.cos(p1), lon1[i] - lon0[i])
 
 
 def manhattan_mi(lat0, lon0, lat1, lon1) -> np.ndarray:

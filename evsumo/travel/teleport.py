@@ -14,9 +14,9 @@ from evsumo.region import Region
 from evsumo.travel.base import Leg, LegResult, TravelModel
 
 #: rows of the per-car table of the latest leg (for :meth:`TeleportTravel.where_many`): the
-#: position and miles now are ``[lat0, lon0, 0] + share × [dlat, dlon, miles]``
-_START, _LAT0, _LON0, _ZERO, _DLAT, _DLON, _MI, _S = range(8)
-_ROWS = 8
+#: position now is ``[lat0, lon0] + share × [dlat, dlon]``, the miles driven ``share × miles``
+_START, _LAT0, _LON0, _DLAT, _DLON, _MI, _S = range(7)
+_ROWS = 7
 
 
 class TeleportTravel(TravelModel):
@@ -113,4 +113,4 @@ def _where_many(latest, cars, now_s, out):  # pragma: no cover - compiled
         share = min((now_s - latest[_START, car]) / latest[_S, car], 1.0)
         out[0, i] = latest[_LAT0, car] + share * latest[_DLAT, car]
         out[1, i] = latest[_LON0, car] + share * latest[_DLON, car]
-        out[2, i] = latest[_ZERO, car] + share * latest[_MI, car]
+        out[2, i] = share * latest[_MI, car]

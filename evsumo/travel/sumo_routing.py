@@ -31,8 +31,6 @@ _SLOWER_MPS = 0.1
 MIN_SPEED_MPS = 0.5
 _MIN_WEIGHT_S = 1e-3  # Dijkstra needs positive arc weights
 
-_NONE = np.empty(0, np.intp)  # no targets: a complete search
-
 
 @dataclass(eq=False)
 class Tree:
@@ -42,14 +40,14 @@ class Tree:
     the end of ``e`` to the end of ``root`` (``inf``: not settled). ``pred[e]``: the node
     before ``e`` on its path (forward) or after it (backward, towards ``root``); ``-9999`` at
     the root and where unsettled. A search stopped at its targets settled every node up to
-    ``limit`` s; ``limit = inf``: it was complete, and an unsettled node has no path.
+    ``reach`` s; ``reach = inf``: it was complete, and an unsettled node has no path.
     """
 
     root: int
     forward: bool
     time: np.ndarray
     pred: np.ndarray
-    limit: float = np.inf
+    reach: float = np.inf
     _known: np.ndarray | None = field(default=None, repr=False)  # metres per node, nan: not yet
 
     def path(self, node: int) -> list[int]:
@@ -143,8 +141,7 @@ class EdgeGraph:
         self._fw.data = w[self._fw.indices]        # arc e -> f costs f
         self._bw.data = w[self._bw_heads]          # reversed arc f -> e costs f
 
-    def search(self, root: int, forward: bool, targets: np.ndarray = _NONE,
-               every: bool = True) -> Tree:
+    def search(self, root: int, forward: bool, targets: np.ndarray, every: bool = True) -> Tree:
         """The shortest-path tree from (``forward``) or to ``root``, stopped once every one
         of ``targets`` (``every``) or one of them is settled; complete without targets."""
         csr = self._fw if forward else self._bw
@@ -338,7 +335,7 @@ class FleetRouter:
 def _reaches(tree: Tree, targets: np.ndarray, every: bool) -> bool:
     """Whether ``tree`` settles ``targets`` (every one, or any): always true of a complete
     search, whose unsettled nodes have no path."""
-    if tree.limit == np.inf or targets.size == 0:
+    if tree.reach == np.inf or targets.size == 0:
         return True
     if targets.size == 1:  # a route's target: one comparison, not three numpy calls
         return bool(tree.time[targets[0]] < np.inf)

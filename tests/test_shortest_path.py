@@ -1,4 +1,5 @@
-"""The compiled Dijkstra of the fleet router (evsumo/travel/shortest_path.py) against scipy's."""
+"""The compiled searches of the fleet router (evsumo/travel/shortest_path.py): Dijkstra's against
+scipy's, and A* against Dijkstra's."""
 
 from __future__ import annotations
 
@@ -8,7 +9,13 @@ from scipy.sparse import csr_matrix
 from scipy.sparse import random as sparse_random
 from scipy.sparse.csgraph import dijkstra
 
-from evsumo.travel.shortest_path import NO_PRED, path_lengths, search
+from evsumo.travel.shortest_path import (
+    NO_PRED,
+    landmark_times,
+    path_lengths,
+    search,
+    search_to,
+)
 
 
 @pytest.fixture(scope="module")
@@ -100,3 +107,84 @@ def test_path_lengths_sum_along_the_tree(graph):
             again = np.empty(3)  # a second call answers from what the first kept
             path_lengths(pred, length, forward, root, nodes[:3], known, again)
             np.testing.assert_array_equal(again, out[:3])
+
+
+def _grid(side, rng, integer):
+    """A two-way grid of ``side`` x ``side`` nodes; integer weights make many exact ties."""
+    rows, cols = [], []
+    for r in range(side):
+        for c in range(side):
+            v = r * side + c
+            for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0)):
+                if 0 <= r + dr < side and 0 <= c + dc < side:
+                    rows.append(v)
+                    cols.append((r + dr) * side + c + dc)
+    w = rng.integers(1, 4, len(rows)).astype(float) if integer else rng.uniform(1, 9, len(rows))
+    return csr_matrix((w, (rows, cols)), shape=(side * side, side * side))
+
+
+def _landmarks(g, count=4):
+    back = g.T.tocsr()
+    return landmark_times((g.indptr, g.indices, g.data), (back.indptr, back.indices, back.data),
+                          count)
+
+
+def _astar_is_dijkstra(g, lm, scale, pairs):
+    """A*'s time and path to each target are Dijkstra's, bit for bit; returns the share of
+    the nodes Dijkstra's settled that A* settled."""
+    settled = []
+    for root, target in pairs:
+        time, pred = search_to(g.indptr, g.indices, g.data, root, target, lm, scale)
+        their_time, their_pred, _ = _search(g, root, [target])
+        assert time[target] == their_time[target]
+        node = target
+        while node != NO_PRED and np.isfinite(their_time[target]):
+            assert pred[node] == their_pred[node]
+            node = pred[node]
+        on = np.isfinite(time)
+        np.testing.assert_array_equal(time[on], their_time[on])  # what it settled is exact
+        settled.append(on.sum() / np.isfinite(their_time).sum())
+    return float(np.mean(settled))
+
+
+@pytest.mark.parametrize("integer", [False, True])
+def test_astar_gives_dijkstras_routes_on_a_grid(integer):
+    rng = np.random.default_rng(11)
+    g = _grid(30, rng, integer)
+    pairs = rng.integers(0, 900, (150, 2))
+    share = _astar_is_dijkstra(g, _landmarks(g), 1.0, pairs)
+    assert share < 0.5  # the bounds direct the search: it settles a fraction of Dijkstra's
+
+
+def test_astar_stays_exact_on_slower_weights_with_the_landmarks_of_faster_ones():
+    rng = np.random.default_rng(12)
+    g = _grid(30, rng, integer=True)
+    lm = _landmarks(g)  # on the free-flow weights
+    slow = g.copy()
+    slow.data = g.data * rng.choice([1.0, 1.0, 2.0, 3.5], g.nnz)  # congestion, ties kept
+    _astar_is_dijkstra(slow, lm, 1.0, rng.integers(0, 900, (150, 2)))
+    fast = g.copy()  # weights faster than the landmarks' only with the bounds scaled down
+    fast.data = g.data / 2.0
+    _astar_is_dijkstra(fast, lm, 0.5, rng.integers(0, 900, (150, 2)))
+
+
+def test_astar_on_a_random_graph_and_to_unreachable_targets(graph):
+    lm = _landmarks(graph, 3)
+    rng = np.random.default_rng(13)
+    _astar_is_dijkstra(graph, lm, 1.0, rng.integers(0, 400, (200, 2)))
+    full = dijkstra(graph, indices=0)
+    target = int(np.flatnonzero(~np.isfinite(full))[0])
+    time, pred = search_to(graph.indptr, graph.indices, graph.data, 0, target, lm, 1.0)
+    assert np.isinf(time[target]) and pred[target] == NO_PRED
+
+
+def test_landmark_times_are_exact_times_to_and_from_far_apart_nodes():
+    g = _grid(12, np.random.default_rng(14), integer=False)
+    lm = _landmarks(g, 4)
+    chosen = [int(np.flatnonzero(lm[:, 4 + j] == 0.0)[0]) for j in range(4)]
+    assert len(set(chosen)) == 4
+    for j, landmark in enumerate(chosen):
+        np.testing.assert_array_equal(lm[:, 4 + j], dijkstra(g, indices=landmark))  # from it
+        np.testing.assert_array_equal(lm[:, j], dijkstra(g.T.tocsr(), indices=landmark))  # to it
+    assert chosen[0] == np.argmax(dijkstra(g, indices=0))  # the farthest from node 0 first
+    assert chosen[1] == np.argmax(lm[:, 0] + lm[:, 4])  # then the longest round trip to it

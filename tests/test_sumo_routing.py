@@ -9,6 +9,7 @@ from sumo_grid import GridRun, jam
 from evsumo.errors import EvsumoError
 from evsumo.scenario.load import load_scenario
 from evsumo.travel.sumo import SumoTravel
+from evsumo.travel.sumo_routing import EdgeGraph, FleetRouter
 from evsumo.travel.teleport import TeleportTravel
 
 pytestmark = pytest.mark.sumo
@@ -89,3 +90,67 @@ def test_routing_settings_are_checked(grid):
         load_scenario(None, ["sumo.routing=CH"])
     with pytest.raises(EvsumoError, match="sumo.reroute_interval_s"):
         load_scenario(None, ["sumo.reroute_interval_s=0"])
+
+
+def _street_grid(side: int, rng: np.random.Generator) -> EdgeGraph:
+    """Two-way streets between the junctions of a ``side`` x ``side`` grid, no U-turns."""
+    junction = {}
+    edges = []  # (from junction, to junction)
+    for r in range(side):
+        for c in range(side):
+            junction[r, c] = len(junction)
+    for (r, c), a in junction.items():
+        for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0)):
+            if (r + dr, c + dc) in junction:
+                edges.append((a, junction[r + dr, c + dc]))
+    rows, cols = [], []
+    for i, (a, b) in enumerate(edges):
+        for j, (c, d) in enumerate(edges):
+            if c == b and d != a:
+                rows.append(i)
+                cols.append(j)
+    length = rng.choice([80.0, 100.0, 120.0], len(edges))  # equal lengths: tied routes
+    return EdgeGraph.from_arrays([f"e{i}" for i in range(len(edges))], length, {
+        "speed": rng.choice([8.0, 12.0], len(edges)), "rows": np.array(rows, np.intp),
+        "cols": np.array(cols, np.intp)})
+
+
+def _dijkstra_route(graph: EdgeGraph, o: int, d: int) -> tuple[str, ...]:
+    return tuple(graph.id_list[n] for n in graph.search(o, True, np.array([d])).path(d))
+
+
+def test_astar_routes_are_dijkstras_in_free_flow_congestion_and_a_new_hour():
+    rng = np.random.default_rng(21)
+    graph = _street_grid(9, rng)
+    router = FleetRouter(graph, 60.0)
+    n = len(graph)
+    slow = np.where(rng.random(n) < 0.3, 1.0, 50.0)  # 30% of the streets jammed at 1 m/s
+    for now, speeds, factor in ((0.0, np.full(n, 50.0), 1.0), (60.0, slow, 1.0),
+                                (120.0, slow, 1.4)):
+        router.refresh(now, lambda s=speeds: s, factor)
+        for o, d in rng.integers(0, n, (120, 2)).tolist():
+            if o != d:
+                assert router.route_edges(f"e{o}", 1.0, f"e{d}", 1.0) == \
+                    _dijkstra_route(graph, o, d)
+    # landmarks on free flow: at the start and when the speed factor changed, not for the jam
+    assert router.counters["landmark_updates"] == 2
+    assert router.counters["weight_updates"] == 3
+
+
+def test_a_cached_astar_tree_does_not_answer_the_way_round_the_block():
+    graph = _street_grid(6, np.random.default_rng(22))
+    checked = 0
+    for o in range(len(graph)):
+        router = FleetRouter(graph, 60.0)
+        router.refresh(0.0, lambda: np.full(len(graph), 50.0), 1.0)
+        complete = graph.search(o, True, np.array([], np.intp))
+        preds = graph.predecessors[o]  # the streets into o's start
+        best, worst = (int(preds[i]) for i in np.argsort(complete.time[preds])[[0, -1]])
+        router.route_edges(f"e{o}", 1.0, f"e{worst}", 1.0)  # an A* tree from o to worst
+        tree = router.tree(o, True, np.array([worst]))
+        if not np.isinf(tree.time[best]):
+            continue  # it settled the nearest way round too
+        checked += 1  # the cached tree settled a way round, not the nearest
+        behind = router.route_edges(f"e{o}", 50.0, f"e{o}", 10.0)
+        assert behind == (*(graph.id_list[n] for n in complete.path(best)), f"e{o}")
+    assert checked >= 5

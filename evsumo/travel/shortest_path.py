@@ -1,13 +1,22 @@
-"""Dijkstra's search over a CSR graph as one compiled loop (numba), stopping at its targets.
+"""Shortest-path searches over a CSR graph as compiled loops (numba), stopping at their targets.
 
 scipy's ``csgraph.dijkstra`` costs about 90 µs a call before it settles a node (its
 Python-level checks), and it cannot stop once a target is settled, only at a distance
-bound. This search settles nodes in order of (time, node index) with a binary heap and stops
-as soon as the targets it was asked for are settled, so it settles no node farther than the
-last of them. Times are those of any Dijkstra (each node's time is its predecessor's plus the
-arc weight, in float64); among paths of exactly equal time the predecessor is the one settled
-first, the lowest index among equals. :func:`path_lengths` sums another arc attribute (metres)
-along the tree's paths.
+bound. :func:`search` is Dijkstra's: it settles nodes in order of (time, node index) with a
+binary heap and stops as soon as the targets it was asked for are settled, so it settles no
+node farther than the last of them. Times are those of any Dijkstra (each node's time is its
+predecessor's plus the arc weight, in float64); among paths of exactly equal time the
+predecessor is the one settled first: the lowest (time, index) among equals.
+
+:func:`search_to` is A* towards one target with landmark lower bounds (ALT: the triangle
+inequality on exact times to and from a few far-apart nodes, :func:`landmark_times`). It
+settles a fraction of what Dijkstra's does and gives the same tree for what it settles, bit
+for bit: the same float64 sums, and the same predecessor among equal times, chosen by the
+rule above rather than by the order of settling. That holds because the bound is scaled a
+millionth below what the weights allow, so it stays strictly consistent (a node's bound
+exceeds its successor's by less than the arc's weight, float rounding included), and every
+predecessor of a node on a shortest path is settled before the node. :func:`path_lengths`
+sums another arc attribute (metres) along a tree's paths.
 """
 
 from __future__ import annotations
@@ -112,6 +121,85 @@ def _search(indptr, indices, weights, root, targets, every, time, pred):  # prag
     return np.inf
 
 
+#: the landmark bound is scaled this much below what the weights allow: a strict margin
+#: (about 1e-9 s on the shortest arc) over float64 rounding (about 1e-12 s)
+_BOUND_MARGIN = 1e-6
+
+
+@numba.njit(cache=True, inline="always")
+def _bound(lm, v, goal, k):  # pragma: no cover - compiled
+    """ALT lower bound of the time from ``v`` to the goal (``goal``: the goal's row of
+    ``lm``; ``lm[v, :k]``: times from ``v`` to each landmark, ``lm[v, k:]``: from each)."""
+    best = 0.0
+    for j in range(k):
+        a = lm[v, j] - goal[j]  # t(v, L) - t(goal, L)
+        if a > best:
+            best = a
+        b = goal[k + j] - lm[v, k + j]  # t(L, goal) - t(L, v)
+        if b > best:
+            best = b
+    return best
+
+
+@numba.njit(cache=True)
+def _search_to(indptr, indices, weights, root, target, lm, scale, time, pred):  # pragma: no cover
+    """A* from ``root`` until ``target`` is settled (or every node that can lead to it is);
+    fills ``time`` (inf: unsettled) and ``pred``. Returns how many nodes it settled."""
+    n = indptr.size - 1
+    k = lm.shape[1] // 2
+    time[:] = np.inf
+    pred[:] = NO_PRED
+    goal = lm[target].copy()
+    state = np.zeros(n, np.uint8)  # 0: unseen, 1: in the heap, 2: settled or no way to goal
+    bound = np.empty(n)
+    slot = np.empty(n, np.int64)
+    node = np.empty(n, np.int64)
+    key = np.empty(n)  # time + bound
+    bound[root] = scale * _bound(lm, root, goal, k)
+    size = 1
+    node[0], key[0], slot[root], time[root] = root, bound[root], 0, 0.0
+    state[root] = 1
+    settled = 0
+    while size:
+        u = node[0]
+        size -= 1
+        if size:
+            _sift_down(node, key, slot, size, node[size], key[size])
+        state[u] = 2
+        settled += 1
+        tu = time[u]
+        if u == target:
+            for v in node[:size]:  # tentative times are not shortest ones
+                time[v] = np.inf
+                pred[v] = NO_PRED
+            return settled
+        for a in range(indptr[u], indptr[u + 1]):
+            v = indices[a]
+            s = state[v]
+            if s == 2:
+                continue
+            tv = tu + weights[a]
+            if s == 0:
+                b = _bound(lm, v, goal, k)
+                if b == np.inf:  # it cannot reach the goal: never on its path
+                    state[v] = 2
+                    continue
+                bound[v] = scale * b
+                state[v] = 1
+                i = size
+                size += 1
+            elif tv < time[v]:
+                i = slot[v]
+            else:
+                p = pred[v]  # an equal time: Dijkstra's predecessor is the lowest (time, index)
+                if tv == time[v] and (tu < time[p] or (tu == time[p] and u < p)):
+                    pred[v] = u
+                continue
+            time[v], pred[v] = tv, u
+            _sift_up(node, key, slot, i, v, tv + bound[v])
+    return settled
+
+
 @numba.njit(cache=True)
 def path_lengths(pred, length, forward, root, nodes, known, out):  # pragma: no cover
     """Into ``out``: the length of the tree path of each of ``nodes`` (``pred`` from
@@ -154,3 +242,45 @@ def search(indptr: np.ndarray, indices: np.ndarray, weights: np.ndarray, root: i
     reach = _search(indptr, indices, weights, int(root), np.asarray(targets, np.int64),
                     bool(every), time, pred)
     return time, pred, float(reach)
+
+
+def search_to(indptr: np.ndarray, indices: np.ndarray, weights: np.ndarray, root: int,
+              target: int, landmarks: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest path from ``root`` to ``target`` by A* over the CSR arrays, with the bounds
+    of ``landmarks`` (:func:`landmark_times` on weights that are nowhere more than
+    ``weights / scale``, so ``scale`` <= 1) scaled by ``scale``.
+
+    Returns ``(time, pred)`` as :func:`search` does for the nodes it settled (the target, if
+    any path reaches it, and the nodes on its path among them); every other node is unsettled
+    (``inf``, :data:`NO_PRED`), even one nearer than the target.
+    """
+    n = indptr.size - 1
+    time = np.empty(n)
+    pred = np.empty(n, np.int32)
+    _search_to(indptr, indices, weights, int(root), int(target), landmarks,
+               float(scale) * (1.0 - _BOUND_MARGIN), time, pred)
+    return time, pred
+
+
+def landmark_times(forward: tuple[np.ndarray, np.ndarray, np.ndarray],
+                   backward: tuple[np.ndarray, np.ndarray, np.ndarray], count: int) -> np.ndarray:
+    """Exact times to and from ``count`` far-apart landmark nodes, for :func:`search_to`:
+    row ``v`` holds the times from ``v`` to each landmark, then from each landmark to ``v``
+    (``inf``: no path). ``forward``/``backward``: the graph's and its reverse's ``(indptr,
+    indices, weights)``. Landmarks are chosen farthest first: each is the node with the
+    longest round trip to the nearest of those chosen before it, starting from the node
+    farthest from node 0."""
+    n = forward[0].size - 1
+    none = np.empty(0, np.int64)
+    table = np.empty((n, 2 * count))
+    nearest = np.full(n, np.inf)  # round trip to the nearest landmark so far
+    first, _, _ = search(*forward, 0, none)
+    landmark = int(np.argmax(np.where(np.isfinite(first), first, -1.0)))
+    for j in range(count):
+        table[:, count + j] = search(*forward, landmark, none)[0]   # from the landmark
+        table[:, j] = search(*backward, landmark, none)[0]          # to it
+        round_trip = table[:, j] + table[:, count + j]
+        nearest = np.minimum(nearest, np.where(np.isfinite(round_trip), round_trip, -1.0))
+        nearest[landmark] = -1.0
+        landmark = int(np.argmax(nearest))
+    return table

@@ -5,11 +5,13 @@ left out), an arc ``e -> f`` for each connection a passenger car may take, weigh
 time to drive all of ``f``. Edge times are re-read from SUMO (each edge's last-step mean
 speed) at most every ``interval_s`` simulated seconds, when a route or an ETA is asked for:
 an edge SUMO sees slower than free flow gets its observed time, any other edge its free-flow
-time at the vehicles' current mean speed factor. Searches are Dijkstra's
-(:mod:`~evsumo.travel.shortest_path`), stopped once their targets are settled: a forward tree
-from a car's edge (its route and its times to many points) or a backward tree to a target
-edge (many cars' times to it); trees are cached per edge until the weights change, so the
-drive of the car an ETA chose reuses the ETA's search. A position is ``(edge, pos)``; the
+time at the vehicles' current mean speed factor. Searches
+(:mod:`~evsumo.travel.shortest_path`) stop once their targets are settled: A* for a route to
+one edge, with landmark bounds computed on the free-flow times whenever those change (an
+hour's speed factors), and Dijkstra's for a forward tree from a car's edge to many points or
+a backward tree to a target edge (many cars' times to it). Both give the same routes, bit for
+bit. Trees are cached per edge until the weights change, so the drive of the car an ETA chose
+reuses the ETA's search. A position is ``(edge, pos)``; the
 partial first and last edges count pro rata, and a target behind a car on its own edge is
 reached round the block.
 """
@@ -23,13 +25,14 @@ import numpy as np
 from scipy.sparse import csr_matrix
 
 from evsumo.errors import EvsumoError
-from evsumo.travel.shortest_path import NO_PRED, path_lengths, search
+from evsumo.travel.shortest_path import NO_PRED, landmark_times, path_lengths, search, search_to
 
 #: an edge SUMO sees at least this much slower (m/s) than free flow gets its observed time
 _SLOWER_MPS = 0.1
 #: observed speeds are floored here: a stopped queue costs length / this, not infinity
 MIN_SPEED_MPS = 0.5
 _MIN_WEIGHT_S = 1e-3  # Dijkstra needs positive arc weights
+LANDMARKS = 16  # A*'s landmarks: 16 settle ~3/4 of what 8 do, in ~35 ms of searches
 
 
 @dataclass(eq=False)
@@ -39,8 +42,9 @@ class Tree:
     ``time[e]``: forward, seconds from the end of ``root`` to the end of ``e``; backward, from
     the end of ``e`` to the end of ``root`` (``inf``: not settled). ``pred[e]``: the node
     before ``e`` on its path (forward) or after it (backward, towards ``root``); ``-9999`` at
-    the root and where unsettled. A search stopped at its targets settled every node up to
-    ``reach`` s; ``reach = inf``: it was complete, and an unsettled node has no path.
+    the root and where unsettled. A Dijkstra search (``ball``) stopped at its targets settled
+    every node up to ``reach`` s; ``reach = inf``: it was complete, and an unsettled node has
+    no path. An A* search (not ``ball``) settled its target and few other nodes.
     """
 
     root: int
@@ -48,6 +52,7 @@ class Tree:
     time: np.ndarray
     pred: np.ndarray
     reach: float = np.inf
+    ball: bool = True
     _known: np.ndarray | None = field(default=None, repr=False)  # metres per node, nan: not yet
 
     def path(self, node: int) -> list[int]:
@@ -129,6 +134,8 @@ class EdgeGraph:
         self._bw_heads = np.repeat(np.arange(n), np.diff(self._bw.indptr))
         self.successors = np.split(self._fw.indices.copy(), self._fw.indptr[1:-1])
         self.predecessors = np.split(self._bw.indices.copy(), self._bw.indptr[1:-1])
+        self._landmarks: np.ndarray | None = None  # A*'s table, on self._landmark_w
+        self._landmark_w = self._scale = None
         self.set_weights(self.length / np.maximum(self.speed, MIN_SPEED_MPS))
 
     def __len__(self) -> int:
@@ -140,6 +147,22 @@ class EdgeGraph:
         self.weights = w
         self._fw.data = w[self._fw.indices]        # arc e -> f costs f
         self._bw.data = w[self._bw_heads]          # reversed arc f -> e costs f
+        self._scale = None if self._landmarks is None else self._bound_scale()
+
+    def set_landmarks(self, seconds: np.ndarray) -> None:
+        """Compute A*'s landmark times on these edge times (s), which should be the fastest
+        the weights will be (free flow): the bounds are scaled by the least ratio of the
+        weights to them, so slower weights keep the routes exact but settle more nodes."""
+        w = np.maximum(np.asarray(seconds, float), _MIN_WEIGHT_S)
+        fw = (self._fw.indptr, self._fw.indices, w[self._fw.indices])
+        bw = (self._bw.indptr, self._bw.indices, w[self._bw_heads])
+        self._landmarks, self._landmark_w = landmark_times(fw, bw, LANDMARKS), w
+        self._scale = self._bound_scale()
+
+    def _bound_scale(self) -> float:
+        """The least ratio of the weights to the landmarks' (0 if not finite: Dijkstra)."""
+        scale = float(np.min(self.weights / self._landmark_w))
+        return scale if np.isfinite(scale) else 0.0
 
     def search(self, root: int, forward: bool, targets: np.ndarray, every: bool = True) -> Tree:
         """The shortest-path tree from (``forward``) or to ``root``, stopped once every one
@@ -147,6 +170,17 @@ class EdgeGraph:
         csr = self._fw if forward else self._bw
         time, pred, reach = search(csr.indptr, csr.indices, csr.data, root, targets, every)
         return Tree(root, forward, time, pred, reach)
+
+    def search_to(self, root: int, target: int) -> Tree:
+        """The forward tree of A* from ``root`` to ``target``: the same path and times as
+        :meth:`search` gives for it, with few other nodes settled (landmarks on the current
+        weights unless :meth:`set_landmarks` gave them)."""
+        if self._landmarks is None:
+            self.set_landmarks(self.weights)
+        fw = self._fw
+        time, pred = search_to(fw.indptr, fw.indices, fw.data, root, target, self._landmarks,
+                               self._scale)
+        return Tree(root, True, time, pred, float(time[target]), ball=False)
 
 
 class FleetRouter:
@@ -162,7 +196,9 @@ class FleetRouter:
         self.cache_trees = int(cache_trees)
         self._trees: dict[tuple[int, bool], Tree] = {}
         self._updated_s = -np.inf
-        self.counters = {"route_searches": 0, "route_tree_reuses": 0, "weight_updates": 0}
+        self._free: np.ndarray | None = None  # free-flow speeds the landmarks are on
+        self.counters = {"route_searches": 0, "route_tree_reuses": 0, "weight_updates": 0,
+                         "landmark_updates": 0}
 
     # ------------------------------------------------------------------ weights
 
@@ -180,6 +216,10 @@ class FleetRouter:
             return False
         g = self.graph
         free = g.speed * speed_factor
+        if self._free is None or not np.array_equal(free, self._free):
+            g.set_landmarks(g.length / free)
+            self._free = free
+            self.counters["landmark_updates"] += 1
         seen = np.asarray(mean_speed(), float)
         slowed = seen < g.speed * np.minimum(speed_factor, 1.0) - _SLOWER_MPS
         speed = np.where(slowed, np.maximum(seen, MIN_SPEED_MPS), free)
@@ -193,7 +233,8 @@ class FleetRouter:
 
     def tree(self, edge: int, forward: bool, targets: np.ndarray, every: bool = True) -> Tree:
         """A tree from (``forward``) or to ``edge`` that reaches ``targets`` (``every``) or
-        one of them if any path does: the cached one, or a new search stopped there."""
+        one of them if any path does: the cached one, or a new search stopped there (A*
+        forward to a single target)."""
         key = (edge, forward)
         found = self._trees.get(key)
         if found is not None and _reaches(found, targets, every):
@@ -203,7 +244,10 @@ class FleetRouter:
         if len(self._trees) >= self.cache_trees:
             del self._trees[next(iter(self._trees))]  # the oldest
         self.counters["route_searches"] += 1
-        found = self.graph.search(edge, forward, targets, every)
+        if forward and len(targets) == 1:
+            found = self.graph.search_to(edge, int(targets[0]))
+        else:
+            found = self.graph.search(edge, forward, targets, every)
         self._trees[key] = found
         return found
 
@@ -333,11 +377,14 @@ class FleetRouter:
 
 
 def _reaches(tree: Tree, targets: np.ndarray, every: bool) -> bool:
-    """Whether ``tree`` settles ``targets`` (every one, or any): always true of a complete
-    search, whose unsettled nodes have no path."""
-    if tree.reach == np.inf or targets.size == 0:
+    """Whether ``tree`` settles ``targets`` (every one, or the nearest): always true of a
+    complete search, whose unsettled nodes have no path. Only a Dijkstra tree (``ball``)
+    tells which target is the nearest."""
+    if tree.ball and (tree.reach == np.inf or targets.size == 0):
         return True
     if targets.size == 1:  # a route's target: one comparison, not three numpy calls
         return bool(tree.time[targets[0]] < np.inf)
+    if targets.size == 0 or not (every or tree.ball):
+        return False
     reached = np.isfinite(tree.time[targets])
     return bool(reached.all() if every else reached.any())

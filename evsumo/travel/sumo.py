@@ -680,8 +680,8 @@ class SumoTravel(TravelModel):
             if vid in colliding:
                 self._gone(vid, leg, "collision", "removed_vehicles")
             elif self._check.reached(vid, self._sumo_t):
+                self._arrived(leg, self._check.route_m(vid))
                 self._check.forget(vid)
-                self._arrived(leg)
             else:
                 self._gone(vid, leg, "removed", "removed_vehicles")
         for vid in self._check.observe(self._sumo, self._sumo_t, self._errors):
@@ -699,12 +699,12 @@ class SumoTravel(TravelModel):
         self._finish(leg, LegResult(max(metres, 0.0) / METERS_PER_MILE,
                                     self.env.now - leg.start_s, lat, lon, reason))
 
-    def _arrived(self, leg: SumoLeg) -> None:
-        edges = leg.edges
+    def _arrived(self, leg: SumoLeg, route_m: float) -> None:
+        """Finish a leg whose vehicle reached its target; ``route_m``: its route edges'
+        summed length."""
         o_pos = leg.origin_road[1]
         d_edge, d_pos = leg.dest_road
-        length = self._edge_m
-        metres = sum(map(length.__getitem__, edges)) - o_pos - length[edges[-1]] + d_pos
+        metres = route_m - o_pos - self._edge_m[leg.edges[-1]] + d_pos
         duration = self.env.now - leg.start_s
         self._pos[leg.car] = (d_edge, d_pos)
         started = int(leg.start_s // 3600)

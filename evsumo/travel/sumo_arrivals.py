@@ -45,7 +45,7 @@ class Seen:
 @dataclass(slots=True)
 class _Watched:
     edges: tuple[str, ...]
-    after: tuple[float, ...]  # after[i]: length of edges[i:-1], the middle of the route
+    before: tuple[float, ...]  # before[i]: length of edges[:i], summed left to right
     d_pos: float
     top_mps: float  # fastest any vehicle can drive on the route
     step_m: float  # how far that is in one step
@@ -72,11 +72,14 @@ class ArrivalCheck:
               now: float) -> None:
         """Start watching a vehicle added to SUMO at ``o_pos`` on ``edges[0]`` at ``now``."""
         edges = tuple(edges)
-        middle = [*map(self._length, edges[:-1]), 0.0]
-        after = tuple(accumulate(reversed(middle)))[::-1]
+        before = tuple(accumulate(map(self._length, edges), initial=0.0))
         top = _SPEED_FACTOR_MAX * max(map(self._speed, edges))
-        self._watched[vid] = _Watched(edges, after, float(d_pos), top, top * self.step_s,
+        self._watched[vid] = _Watched(edges, before, float(d_pos), top, top * self.step_s,
                                       Seen(edges[0], o_pos, 0, 0.0), now, now)
+
+    def route_m(self, vid: str) -> float:
+        """The length of a watched vehicle's route: its edges' lengths summed left to right."""
+        return self._watched[vid].before[-1]
 
     def forget(self, vid: str) -> Seen | None:
         """Stop watching ``vid``; returns where it was last seen."""
@@ -136,18 +139,18 @@ class ArrivalCheck:
 
     def _remaining_m(self, w: _Watched) -> float:
         """A lower bound of the route length from where it was seen to its target."""
-        s = w.seen
-        last = len(w.after) - 1
+        s, before = w.seen, w.before
+        last = len(before) - 2
         index = 0 if s.index < 0 else last if s.index > last else s.index
         on_junction = s.road[:1] == ":"
         if not self.micro:
             if index == last:
-                return w.after[last] + w.d_pos if on_junction else 0.0
-            return w.after[index + 1] + w.d_pos
+                return w.d_pos if on_junction else 0.0
+            return before[last] - before[index + 1] + w.d_pos
         if index == last and not on_junction:
             return max(w.d_pos - s.pos, 0.0)
         rest = 0.0 if on_junction else self._length(w.edges[index]) - s.pos
-        return max(rest, 0.0) + w.after[min(index + 1, last)] + w.d_pos
+        return max(rest, 0.0) + (before[last] - before[min(index + 1, last)]) + w.d_pos
 
     def _reach_m(self, w: _Watched, elapsed_s: float) -> float:
         """How far the vehicle can have driven in ``elapsed_s`` since it was seen."""

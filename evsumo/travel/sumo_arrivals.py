@@ -119,10 +119,9 @@ class ArrivalCheck:
             w.seen_t = now
             looked += 1
             steps = math.floor((remaining(w) - _MARGIN_M) / w.step_m)
-            if steps < 1 and not micro:  # any later removal counts as its arrival now
-                w.look_t = now + step_s * max_steps
-            else:
-                w.look_t = now + step_s * min(max(steps, 1), max_steps)
+            if steps < 1:  # in meso, any later removal counts as its arrival now
+                steps = 1 if micro else max_steps
+            w.look_t = now + step_s * (steps if steps < max_steps else max_steps)
         self.looks += looked
         return unknown
 

@@ -154,3 +154,16 @@ def test_a_cached_astar_tree_does_not_answer_the_way_round_the_block():
         behind = router.route_edges(f"e{o}", 50.0, f"e{o}", 10.0)
         assert behind == (*(graph.id_list[n] for n in complete.path(best)), f"e{o}")
     assert checked >= 5
+
+
+def test_landmarks_on_weights_with_a_closed_street_fall_back_to_dijkstra():
+    rng = np.random.default_rng(23)
+    graph = _street_grid(6, rng)
+    closed = graph.length / 10.0
+    closed[:5] = np.inf  # the landmarks' times would call what lies behind these unreachable
+    graph.set_landmarks(closed)
+    graph.set_weights(graph.length / 10.0)
+    for o, d in rng.integers(0, len(graph), (60, 2)).tolist():
+        tree = graph.search_to(o, d)
+        assert tree.ball  # a Dijkstra search: the bounds are not valid for these weights
+        assert tree.path(d) == graph.search(o, True, np.array([d])).path(d)

@@ -177,6 +177,8 @@ class EdgeGraph:
         weights unless :meth:`set_landmarks` gave them)."""
         if self._landmarks is None:
             self.set_landmarks(self.weights)
+        if not self._scale > 0:  # landmark weights not below these (an edge closed in them)
+            return self.search(root, True, np.array([target]))
         fw = self._fw
         time, pred = search_to(fw.indptr, fw.indices, fw.data, root, target, self._landmarks,
                                self._scale)

@@ -66,6 +66,14 @@ def _sift_up(node, key, slot, i, v, tv):  # pragma: no cover - compiled
     _place(node, key, slot, i, v, tv)
 
 
+@numba.njit(cache=True, inline="always")
+def _unsettle_heap(node, size, time, pred):  # pragma: no cover - compiled
+    """Forget the times of the nodes left in the heap: tentative, not shortest ones."""
+    for v in node[:size]:
+        time[v] = np.inf
+        pred[v] = NO_PRED
+
+
 @numba.njit(cache=True)
 def _search(indptr, indices, weights, root, targets, every, time, pred):  # pragma: no cover
     """Settle nodes from ``root`` until every one of ``targets`` (``every``) or one is
@@ -98,9 +106,7 @@ def _search(indptr, indices, weights, root, targets, every, time, pred):  # prag
         if state[u] & 4:
             left -= 1
             if left == 0:
-                for v in node[:size]:  # tentative times are not shortest ones
-                    time[v] = np.inf
-                    pred[v] = NO_PRED
+                _unsettle_heap(node, size, time, pred)
                 return tu
         for k in range(indptr[u], indptr[u + 1]):
             v = indices[k]
@@ -169,9 +175,7 @@ def _search_to(indptr, indices, weights, root, target, lm, scale, time, pred):  
         settled += 1
         tu = time[u]
         if u == target:
-            for v in node[:size]:  # tentative times are not shortest ones
-                time[v] = np.inf
-                pred[v] = NO_PRED
+            _unsettle_heap(node, size, time, pred)
             return settled
         for a in range(indptr[u], indptr[u + 1]):
             v = indices[a]

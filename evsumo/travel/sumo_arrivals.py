@@ -118,7 +118,7 @@ class ArrivalCheck:
             w.seen = Seen(road, pos_of(vid), index, v.getSpeed(vid) if micro else 0.0)
             w.seen_t = now
             looked += 1
-            steps = math.floor((remaining(w) - _MARGIN_M) / w.step_m)
+            steps: float = math.floor((remaining(w) - _MARGIN_M) / w.step_m)
             if steps < 1:  # in meso, any later removal counts as its arrival now
                 steps = 1 if micro else max_steps
             w.look_t = now + step_s * (steps if steps < max_steps else max_steps)

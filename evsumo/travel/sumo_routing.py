@@ -135,7 +135,8 @@ class EdgeGraph:
         self.successors = np.split(self._fw.indices.copy(), self._fw.indptr[1:-1])
         self.predecessors = np.split(self._bw.indices.copy(), self._bw.indptr[1:-1])
         self._landmarks: np.ndarray | None = None  # A*'s table, on self._landmark_w
-        self._landmark_w = self._scale = None
+        self._landmark_w: np.ndarray | None = None
+        self._scale = 0.0  # the bounds' scale for the current weights
         self.set_weights(self.length / np.maximum(self.speed, MIN_SPEED_MPS))
 
     def __len__(self) -> int:
@@ -147,7 +148,7 @@ class EdgeGraph:
         self.weights = w
         self._fw.data = w[self._fw.indices]        # arc e -> f costs f
         self._bw.data = w[self._bw_heads]          # reversed arc f -> e costs f
-        self._scale = None if self._landmarks is None else self._bound_scale()
+        self._scale = 0.0 if self._landmark_w is None else self._bound_scale(self._landmark_w)
 
     def set_landmarks(self, seconds: np.ndarray) -> None:
         """Compute A*'s landmark times on these edge times (s), which should be the fastest
@@ -157,11 +158,11 @@ class EdgeGraph:
         fw = (self._fw.indptr, self._fw.indices, w[self._fw.indices])
         bw = (self._bw.indptr, self._bw.indices, w[self._bw_heads])
         self._landmarks, self._landmark_w = landmark_times(fw, bw, LANDMARKS), w
-        self._scale = self._bound_scale()
+        self._scale = self._bound_scale(w)
 
-    def _bound_scale(self) -> float:
+    def _bound_scale(self, landmark_w: np.ndarray) -> float:
         """The least ratio of the weights to the landmarks' (0 if not finite: Dijkstra)."""
-        scale = float(np.min(self.weights / self._landmark_w))
+        scale = float(np.min(self.weights / landmark_w))
         return scale if np.isfinite(scale) else 0.0
 
     def search(self, root: int, forward: bool, targets: np.ndarray, every: bool = True) -> Tree:
@@ -177,10 +178,11 @@ class EdgeGraph:
         weights unless :meth:`set_landmarks` gave them)."""
         if self._landmarks is None:
             self.set_landmarks(self.weights)
-        if not self._scale > 0:  # landmark weights not below these (an edge closed in them)
+        landmarks = self._landmarks
+        if landmarks is None or not self._scale > 0:  # an edge open now was closed in them
             return self.search(root, True, np.array([target]))
         fw = self._fw
-        time, pred = search_to(fw.indptr, fw.indices, fw.data, root, target, self._landmarks,
+        time, pred = search_to(fw.indptr, fw.indices, fw.data, root, target, landmarks,
                                self._scale)
         return Tree(root, True, time, pred, float(time[target]), ball=False)
 

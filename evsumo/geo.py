@@ -91,10 +91,15 @@ SCALAR_DISTANCES = {"haversine": haversine_mi_scalar, "manhattan": manhattan_mi_
 
 
 def uniform_on_sphere(n: int, bounds, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` points uniform on the sphere inside ``(lat_min, lat_max, lon_min, lon_max)``."""
+    """``n`` points uniform on the sphere inside ``(lat_min, lat_max, lon_min, lon_max)``.
+
+    The arcsine is the C library's (``math.asin``), not ``np.arcsin``: numpy's own kernel
+    gives other last bits on a CPU with AVX-512, and so would every run's positions.
+    """
     lat_min, lat_max, lon_min, lon_max = bounds
-    z = rng.uniform(np.sin(np.radians(lat_min)), np.sin(np.radians(lat_max)), n)
-    return np.degrees(np.arcsin(z)), rng.uniform(lon_min, lon_max, n)
+    z = rng.uniform(math.sin(math.radians(lat_min)), math.sin(math.radians(lat_max)), n)
+    lat = np.degrees(np.fromiter(map(math.asin, z.tolist()), float, n))
+    return lat, rng.uniform(lon_min, lon_max, n)
 
 
 def to_local_xy_mi(lat, lon, lat_ref: float) -> np.ndarray:

@@ -73,3 +73,46 @@ def test_reserve_none_leaves_no_charger_reserve_in_the_feasibility_check():
     without = build_run(load_scenario(QUICK, ["duration_h=0.5", "matching.reserve='none'"])).sim
     assert (with_reserve.demand.reserve_mi > 0).mean() > 0.9
     assert not without.demand.reserve_mi.any()
+
+
+#: numpy's SIMD dispatch targets, turned off in a child process (numpy 2 names, then numpy 1's;
+#: numpy ignores names it does not know)
+NUMPY_SIMD = ("X86_V3 X86_V4 AVX512_ICL AVX512_SPR AVX2 FMA3 AVX512F AVX512CD AVX512_SKX "
+              "AVX512_CLX AVX512_CNL")
+CHILD = """
+import hashlib, json, sys
+from pathlib import Path
+import numpy as np, pandas as pd
+from evsumo.engine.run import run_scenario
+from evsumo.scenario import load_scenario
+out = Path(sys.argv[1])
+run_scenario(load_scenario(Path(sys.argv[2]), sys.argv[3:]), out=out, progress=False)
+ties = np.arange(64.0) % 3   # which tied indices argpartition keeps follows the SIMD kernel
+hashes = {t: hashlib.sha256(pd.read_parquet(out / f"{t}.parquet").to_csv(index=False)
+                            .encode()).hexdigest() for t in ("events", "legs", "trips")}
+print(json.dumps({"hashes": hashes,
+                  "argpartition": sorted(np.argpartition(ties, 30)[:31].tolist())}))
+"""
+
+
+def child_run(tmp_path: Path, tag: str, env: dict[str, str]) -> dict:
+    """Run the quick scenario (2 h, seed 5) in a new Python process with ``env`` added."""
+    import os
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-c", CHILD, str(tmp_path / tag), str(QUICK), *SHORT, "seed=5"],
+        env={**os.environ, **env}, capture_output=True, text=True, timeout=300, check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_the_event_log_does_not_depend_on_numpys_simd_kernels(tmp_path):
+    # A run on a laptop and on a cluster node with another CPU must agree: numpy's kernels for
+    # AVX2 and AVX-512 give other last bits for arcsin (the cars' and stations' positions) and
+    # keep other tied indices in argpartition than its baseline ones.
+    native = child_run(tmp_path, "native", {})
+    baseline = child_run(tmp_path, "baseline", {"NPY_DISABLE_CPU_FEATURES": NUMPY_SIMD})
+    if native["argpartition"] == baseline["argpartition"]:
+        pytest.skip("this CPU has no numpy SIMD kernels to turn off (no AVX2): nothing to compare")
+    assert native["hashes"] == baseline["hashes"]

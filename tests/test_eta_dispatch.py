@@ -283,3 +283,21 @@ def test_bad_eta_keys_name_the_key(key, value, message):
         scenario_from_dict({}, [f"{key}={value}"])
     assert str(error.value).startswith(f"scenario key {key}: ")
     assert message in str(error.value)
+
+
+def test_the_nearest_candidates_keep_the_lowest_indices_of_tied_values():
+    # np.argpartition keeps other tied indices with AVX2 or AVX-512 kernels: the cut must not
+    from evsumo.engine.eta import _smallest, _smallest_per_row
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        n = int(rng.integers(2, 80))
+        k = int(rng.integers(1, n))
+        values = rng.integers(0, 5, n).astype(float)
+        values[rng.random(n) < 0.2] = np.inf
+        assert _smallest(values, k).tolist() == sorted(np.argsort(values, kind="stable")[:k])
+    plane = rng.integers(0, 4, (40, 30)).astype(float)
+    plane[rng.random(plane.shape) < 0.3] = np.inf
+    want = np.sort(np.argsort(plane, axis=1, kind="stable")[:, :7], axis=1)
+    assert (_smallest_per_row(plane, 7) == want).all()
+    assert (_smallest_per_row(plane[:, :5], 7) == np.arange(5)).all()

@@ -57,3 +57,16 @@ def test_anywhere_on_earth_too():
     assert fast.tobytes() == _scalar(haversine_mi_scalar, lat0, lon0, lat1, lon1).tobytes()
     assert 0 <= fast.min() and fast.max() <= np.pi * 3958.7613
     assert haversine_mi(0.0, 0.0, 0.0, 180.0) == pytest.approx(np.pi * 3958.7613)
+
+
+def test_uniform_points_use_the_c_librarys_arcsine():
+    # np.arcsin's AVX-512 kernel gives other last bits than math.asin (the C library's)
+    import math
+
+    from evsumo.geo import uniform_on_sphere
+
+    rng, again = np.random.default_rng(3), np.random.default_rng(3)
+    lat, lon = uniform_on_sphere(5000, (40.70, 40.80, -74.02, -73.93), rng)
+    z = again.uniform(math.sin(math.radians(40.70)), math.sin(math.radians(40.80)), 5000)
+    assert lat.tolist() == [math.degrees(math.asin(v)) for v in z.tolist()]
+    assert ((lat >= 40.70) & (lat <= 40.80)).all() and ((lon >= -74.02) & (lon <= -73.93)).all()

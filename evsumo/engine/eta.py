@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from evsumo.domain.fleet import Chargers, Fleet
+from evsumo.engine import kernels
 from evsumo.geo import to_local_xy_mi
 from evsumo.policies.protocols import Candidates, ChargerChoice
 from evsumo.scenario.model import Scenario
@@ -270,15 +271,20 @@ def _offsets(row: np.ndarray, n: int) -> np.ndarray:
 
 
 def _smallest(values: np.ndarray, k: int) -> np.ndarray:
-    """Indices of ``k`` smallest of ``values`` (``k`` < its size), in no order."""
-    return np.argpartition(values, k - 1)[:k]
+    """Indices of the ``k`` smallest of ``values`` (``k`` < its size, no NaN), ascending; of
+    equal values at the cut, the lowest indices."""
+    return _smallest_per_row(values.reshape(1, -1), k)[0]
 
 
 def _smallest_per_row(plane: np.ndarray, k: int) -> np.ndarray:
-    """Per row of ``plane``, the columns of its ``k`` smallest values (all when fewer)."""
+    """Per row of ``plane`` (no NaN), the columns of its ``k`` smallest values, ascending (all
+    when fewer); of equal values at the cut, the lowest columns (not ``np.argpartition``'s
+    choice, which follows the CPU: :func:`~evsumo.engine.kernels.k_smallest_rows`)."""
     if plane.shape[1] <= k:
         return np.broadcast_to(np.arange(plane.shape[1]), plane.shape)
-    return np.argpartition(plane, k - 1, axis=1)[:, :k]
+    out = np.empty((plane.shape[0], k), np.intp)
+    kernels.k_smallest_rows(np.ascontiguousarray(plane, np.float64), k, out)
+    return out
 
 
 def _ranked_stations(chargers: Chargers, view: _View, lat: np.ndarray, lon: np.ndarray

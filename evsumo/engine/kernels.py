@@ -84,3 +84,38 @@ def free_posts(posts, occupancy, available):  # pragma: no cover - compiled
         if available[j]:
             total += posts[j] - occupancy[j]
     return total
+
+
+@_jit
+def k_smallest_rows(values, k, out):  # pragma: no cover - compiled
+    """Into ``out[r]``, ascending, the columns of the ``k`` smallest of row ``r`` of
+    ``values`` (2-D, no NaN, more than ``k`` columns); of equal values at the cut, the lowest
+    columns. Not ``np.argpartition``: which of equal values it keeps depends on the CPU's SIMD
+    kernels (AVX-512 or not), and so would the run; the k-th smallest value does not."""
+    smallest = np.empty(k)   # the k smallest values of the row so far, ascending
+    for r in range(values.shape[0]):
+        row = values[r]
+        m = 0
+        for j in range(row.size):
+            v = row[j]
+            if m == k and v >= smallest[k - 1]:
+                continue
+            at = min(m, k - 1)   # insertion sort into smallest[:m], dropping its last if full
+            while at > 0 and smallest[at - 1] > v:
+                smallest[at] = smallest[at - 1]
+                at -= 1
+            smallest[at] = v
+            m = min(m + 1, k)
+        cut = smallest[k - 1]
+        room = k
+        for j in range(row.size):
+            if row[j] < cut:
+                room -= 1
+        i = 0
+        for j in range(row.size):
+            v = row[j]
+            if v < cut or (v == cut and room > 0):
+                if v == cut:
+                    room -= 1
+                out[r, i] = j
+                i += 1

@@ -91,3 +91,20 @@ def test_real_extract_snaps_trips(tmp_path, data_dir):
     assert inside.report.dropped == 0 and inside.report.p95_offset_m < 100
     outside = index.snap([40.80, 40.60], [-73.95, -74.10], 200.0)  # Harlem, the bay
     assert outside.report.dropped == 2
+
+
+def test_many_points_along_edges_have_each_points_bits(grid_index):
+    # latlon_many projects all points in one call; each must equal the one-point formula
+    index, _ = grid_index
+    rng = np.random.default_rng(4)
+    edges = rng.integers(0, len(index.edge_ids), 200)
+    pos = rng.uniform(-5.0, 1.1, 200) * index.edge_length[edges]   # some before, some past it
+    lat, lon = index.latlon_many([index.edge_ids[e] for e in edges], pos.tolist())
+    for k, (e, p) in enumerate(zip(edges.tolist(), pos.tolist(), strict=True)):
+        shape = index._shapes[e]
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*(shape[1:] - shape[:-1]).T))])
+        along = float(np.clip(p / index._scale[e], 0.0, cum[-1]))
+        one = np.array([np.interp(along, cum, shape[:, 0]), np.interp(along, cum, shape[:, 1])])
+        one_lat, one_lon = index.to_latlon(one)
+        assert (lat[k], lon[k]) == (one_lat[0], one_lon[0])
+        assert index.latlon_at(index.edge_ids[e], p) == (lat[k], lon[k])

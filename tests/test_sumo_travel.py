@@ -396,3 +396,31 @@ def test_legs_carry_the_estimate_of_their_ends(grid, grid_run):
     for leg in legs:
         mi, s = h.travel.estimator.estimate(*leg.origin, *leg.dest)
         assert (leg.estimate_mi, leg.estimate_s) == (float(mi), float(s))
+
+
+def test_positions_of_driving_cars_are_read_once_a_step_and_follow_the_step(grid, grid_run):
+    h = grid_run(grid, seed=3)
+    points = h.random_points(12, seed=5)
+    legs = {}
+    for car in range(6):
+        h.travel.place(car, *points[car])
+        legs[car] = h.travel.drive(car, "trip", points[car], points[car + 6])
+    cars = np.arange(6)
+    for until in (20, 40, 65):
+        h.env.run(until=until)
+        driving = [c for c in cars.tolist() if not legs[c].done.triggered]
+        assert driving
+        lat, lon, miles = h.travel.where_many(cars, legs)
+        for c in cars.tolist():
+            one = h.travel.where(legs[c])
+            assert (one.lat, one.lon, one.distance_mi) == (lat[c], lon[c], miles[c])
+        # within a step the answer is SUMO's: a fresh read gives the same edge and position
+        for c in driving:
+            edge, pos, metres = h.travel._where(legs[c].vid, legs[c])
+            assert h.travel._seen_now[legs[c].vid][:3] == (edge, pos, max(metres, 0.0))
+            assert (lat[c], lon[c]) == h.travel.roads.latlon_at(edge, pos)
+        before = lat.copy(), lon.copy(), miles.copy()
+        h.env.run(until=until + 10)   # two steps later the cars have moved on
+        later = h.travel.where_many(cars, legs)
+        moved = [c for c in driving if not legs[c].done.triggered]
+        assert any(later[2][c] > before[2][c] for c in moved)

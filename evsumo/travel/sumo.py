@@ -160,6 +160,9 @@ class SumoTravel(TravelModel):
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
         self._driving: dict[str, SumoLeg] = {}  # SUMO vehicle id -> leg
+        # vehicle id -> (edge, pos, metres driven, lat, lon) in SUMO's current step: a vehicle
+        # moves only when SUMO steps, and the requests of one step ask for the same cars
+        self._seen_now: dict[str, tuple[str, float, float, float, float]] = {}
         self._unestimated: list[SumoLeg] = []  # legs started since the last estimates
         self._snap_reports: list[SnapReport] = []
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
@@ -450,18 +453,48 @@ class SumoTravel(TravelModel):
         """Where the car of a running leg is in SUMO now; the vehicle drives on."""
         now = self.env.now
         leg = _sumo_leg(leg)
-        vid = leg.vid
-        if vid is None or vid not in self._driving:
+        if leg.vid is None or leg.vid not in self._driving:
             if leg.result is not None:
                 return leg.result
             edge, pos = self._pos[leg.car]
             return LegResult(0.0, now - leg.start_s, *self.roads.latlon_at(edge, pos))
-        try:
-            edge, pos, metres = self._where(vid, leg)
-        except self._errors:
-            (edge, pos), metres = leg.origin_road, 0.0
-        lat, lon = self.roads.latlon_at(edge, pos)
-        return LegResult(max(metres, 0.0) / METERS_PER_MILE, now - leg.start_s, lat, lon)
+        lat, lon, miles = self.where_many(np.array([leg.car]), {leg.car: leg})
+        return LegResult(float(miles[0]), now - leg.start_s, float(lat[0]), float(lon[0]))
+
+    def where_many(self, cars: np.ndarray, legs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`where` of several cars, each on its running leg ``legs[car]``: positions
+        read from SUMO once per step and vehicle, and placed on the map in one call."""
+        cars_list = cars.tolist()
+        lat, lon, miles = (np.empty(len(cars_list)) for _ in range(3))
+        todo: list[tuple[int, str | None, str, float, float]] = []  # (i, vid, edge, pos, m)
+        seen = self._seen_now
+        for i, car in enumerate(cars_list):
+            leg = _sumo_leg(legs[car])
+            vid = leg.vid
+            if vid is None or vid not in self._driving:
+                if leg.result is not None:
+                    lat[i], lon[i], miles[i] = leg.result.lat, leg.result.lon, \
+                        leg.result.distance_mi
+                    continue
+                edge, pos = self._pos[leg.car]
+                todo.append((i, None, edge, pos, 0.0))
+            elif vid in seen:
+                _, _, metres, lat[i], lon[i] = seen[vid]
+                miles[i] = metres / METERS_PER_MILE
+            else:
+                try:
+                    edge, pos, metres = self._where(vid, leg)
+                except self._errors:
+                    (edge, pos), metres = leg.origin_road, 0.0
+                todo.append((i, vid, edge, pos, max(metres, 0.0)))
+        if todo:
+            at_lat, at_lon = self.roads.latlon_many([t[2] for t in todo], [t[3] for t in todo])
+            for (i, vid, edge, pos, metres), a, b in zip(todo, at_lat.tolist(),
+                                                          at_lon.tolist(), strict=True):
+                lat[i], lon[i], miles[i] = a, b, metres / METERS_PER_MILE
+                if vid is not None:
+                    seen[vid] = (edge, pos, metres, a, b)
+        return lat, lon, miles
 
     def interrupt(self, leg: Leg) -> LegResult:
         """Take the car out of SUMO where it is now; it will be routed from that edge."""
@@ -656,6 +689,7 @@ class SumoTravel(TravelModel):
             self._wall["sumo_step_s_wall"] += time.perf_counter() - t0
             self._wall["sumo_step_s_cpu"] += time.process_time() - c0
         self._sumo_t = self._sumo.simulation.getTime()
+        self._seen_now.clear()
         self._counters["sumo_steps"] += 1
         self.speed_factor.apply(self._sumo, self._sumo_t, (FLEET_TYPE, BACKGROUND_TYPE))
 

@@ -7,6 +7,7 @@ Points farther than ``max_m`` from any road are reported as not ok — never mov
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,6 +114,7 @@ class RoadIndex:
         self._scale, self._sample_seg = arrays["scale"], arrays["sample_seg"]
         self._spacing = float(arrays["spacing_m"])
         self._tree = _kdtree(arrays["samples"])
+        self._along: dict[int, np.ndarray] = {}   # per edge: metres of its shape's points
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The index as named arrays (:attr:`SAVED`)."""
@@ -180,14 +182,24 @@ class RoadIndex:
 
     def latlon_at(self, edge_id: str, pos: float) -> tuple[float, float]:
         """WGS84 point ``pos`` metres along drivable edge ``edge_id``."""
-        i = self._index[edge_id]
-        shape = self._shapes[i]
-        seglen = np.hypot(*(shape[1:] - shape[:-1]).T)
-        cum = np.concatenate([[0.0], np.cumsum(seglen)])
-        along = float(np.clip(pos / self._scale[i], 0.0, cum[-1]))
-        x, y = np.interp(along, cum, shape[:, 0]), np.interp(along, cum, shape[:, 1])
-        lat, lon = self.to_latlon(np.array([x, y]))
+        lat, lon = self.latlon_many([edge_id], [pos])
         return float(lat[0]), float(lon[0])
+
+    def latlon_many(self, edge_ids: Sequence[str], pos: Sequence[float]
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`latlon_at` of each ``(edge_ids[i], pos[i])``, with one projection call for
+        all (a call costs more than the points); the same bits point by point."""
+        xy = np.empty((len(edge_ids), 2))
+        for k, (edge_id, p) in enumerate(zip(edge_ids, pos, strict=True)):
+            i = self._index[edge_id]
+            shape = self._shapes[i]
+            cum = self._along.get(i)
+            if cum is None:
+                cum = self._along[i] = np.concatenate(
+                    [[0.0], np.cumsum(np.hypot(*(shape[1:] - shape[:-1]).T))])
+            along = float(np.clip(p / self._scale[i], 0.0, cum[-1]))
+            xy[k] = np.interp(along, cum, shape[:, 0]), np.interp(along, cum, shape[:, 1])
+        return self.to_latlon(xy)
 
 
 def _kdtree(points: np.ndarray):

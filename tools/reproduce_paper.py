@@ -1,7 +1,8 @@
 """Run ``scenarios/paper/`` (paper mode, teleport) with several seeds and print Tables 3 and 4
 beside the paper's figures: mean ± std over the seeds, the paper's value and the gap per cell.
-With ``--net NAME``: the same twelve scenarios at a reduced scale in teleport and SUMO meso mode
-(estimate and network dispatch), run through ``evsumo batch``, and ``docs/congestion-results.md``.
+With ``--net NAME``: the same twelve scenarios at a chosen scale (default 1/10) in teleport and
+SUMO meso mode (estimate and network dispatch), run through ``evsumo batch``, and
+``docs/congestion-results.md`` (``--doc``: another document).
 
 Usage::
 
@@ -184,7 +185,7 @@ DOC = ROOT / "docs" / "congestion-results.md"
 DISCUSSION_START = "<!-- discussion: hand-written, kept by the tool -->"
 DISCUSSION_END = "<!-- end of discussion -->"
 
-#: Columns beside the paper's figures: name -> heading. Every column runs the same reduced scale.
+#: Columns beside the paper's figures: name -> heading. Every column runs at the same scale.
 COLUMNS = {
     "teleport": "teleport",
     "estimate": "SUMO, estimate dispatch",
@@ -717,8 +718,8 @@ def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_c
         "discussion block, not the tables. -->",
         "",
         "Tables 3 and 4 of the paper (Zhang & Varma) beside its scenarios "
-        "(`scenarios/paper/`, paper mode) run by evsumo at a reduced scale, in up to three "
-        "columns: "
+        "(`scenarios/paper/`, paper mode) run by evsumo at the scale and over the window "
+        "stated under *The runs*, in up to three columns: "
         "teleport (the paper's travel model), SUMO meso with dispatch on the teleport estimate, "
         "and SUMO meso with dispatch on network travel times (`matching.eta = \"network\"`, "
         "`charging.eta = \"network\"`). Regenerate it with",

@@ -4,6 +4,8 @@
     PYTHONPATH=. python tools/bench_sumo.py --mode both --hours 1
     PYTHONPATH=. python tools/bench_sumo.py --skip-build --hours 24
     PYTHONPATH=. python tools/bench_sumo.py --skip-build --hours 1 --hashes  # + event-log hashes
+    PYTHONPATH=. python tools/bench_sumo.py --skip-build --hours 12 --start 2024-05-01T00:00:00 \
+        --paper table3_1_closest_available           # a paper scenario at full scale
 
 Needs EVSUMO_DATA (osm/manhattan-drive.osm.gz; with --demand tlc_synth also the TLC sample
 the demand is calibrated on). The fleet run is the engine's ``run_scenario``: 2101 EVs, 270
@@ -67,20 +69,28 @@ def runs_folder(out: Path | None) -> Path:
 
 
 def bench_run(mode: str, hours: float, start: str, fleet: int, demand: list[str],
-              out: Path, net: str = "manhattan", step_s: float | None = None) -> dict:
+              out: Path, net: str = "manhattan", step_s: float | None = None,
+              paper: str | None = None) -> dict:
     """One engine run in SUMO ``mode`` (``step_s``: SUMO's step, default 5 s in meso and 1 s
-    in micro); returns its KPIs with timing figures added."""
+    in micro); returns its KPIs with timing figures added. ``paper``: instead of the bench's
+    own fleet, stations and demand, those of ``scenarios/paper/<paper>.toml`` at full scale
+    with Manhattan-only demand (``demand`` then only adds overrides)."""
     from evsumo.engine.run import run_scenario
     from evsumo.scenario.load import load_scenario
 
-    overrides = [
-        f"start={start}", f"duration_h={hours}", "travel.model=sumo", f"sumo.net={net}",
-        f"sumo.mode={mode}", f"sumo.step_s={step_s or (5.0 if mode == 'meso' else 1.0)}",
-        f"fleet.size={fleet}", "chargers.count=270", "chargers.posts=4",
-        "charging.threshold=night",  # the paper's C(t): 0.4 by day, 0.95 at night
-        *demand, "output.plots=false", "output.progress=false",
-    ]
-    scenario = load_scenario(None, overrides)
+    window = [f"start={start}", f"duration_h={hours}", "travel.model=sumo", f"sumo.net={net}",
+              f"sumo.mode={mode}", f"sumo.step_s={step_s or (5.0 if mode == 'meso' else 1.0)}"]
+    if paper is not None:
+        base: Path | None = REPO / "scenarios" / "paper" / f"{paper}.toml"
+        fleet_and_demand = ["demand.manhattan_only=true", "sumo.routing=current"]
+    else:
+        base = None
+        fleet_and_demand = [
+            f"fleet.size={fleet}", "chargers.count=270", "chargers.posts=4",
+            "charging.threshold=night"]  # the paper's C(t): 0.4 by day, 0.95 at night
+    overrides = [*window, *fleet_and_demand, *demand, "output.plots=false",
+                 "output.progress=false"]
+    scenario = load_scenario(base, overrides)
     t0, c0 = time.perf_counter(), time.process_time()
     result = run_scenario(scenario, out=out / mode, progress=False)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -142,7 +152,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="also print the sha256 of the events, legs and trips tables")
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for the runs (default: a new temporary folder each time)")
+    parser.add_argument("--paper", default=None, metavar="SCENARIO",
+                        help="run scenarios/paper/SCENARIO.toml at full scale (Manhattan-only "
+                             "demand) instead of the bench's fleet and demand")
     args = parser.parse_args(argv)
+    if args.paper is not None and not (REPO / "scenarios" / "paper" / f"{args.paper}.toml"
+                                       ).is_file():
+        names = sorted(f.stem for f in (REPO / "scenarios" / "paper").glob("*.toml"))
+        parser.error(f"no paper scenario {args.paper!r} (known: {', '.join(names)})")
     if not os.environ.get("EVSUMO_DATA"):
         print("set EVSUMO_DATA to the shared data folder", file=sys.stderr)
         return 2
@@ -152,9 +169,10 @@ def main(argv: list[str] | None = None) -> int:
     out = runs_folder(args.out)
     print(f"runs in {out}")
     for mode in ("meso", "micro") if args.mode == "both" else (args.mode,):
-        demand = demand_overrides(args.demand, args.trips_per_day, args.sample) + args.set
+        demand = (args.set if args.paper else
+                  demand_overrides(args.demand, args.trips_per_day, args.sample) + args.set)
         kpis = bench_run(mode, args.hours, args.start, args.fleet, demand, out, args.net,
-                         args.step)
+                         args.step, args.paper)
         report(mode, kpis, args.hours)
         if args.hashes:
             print(f"[{mode}] hashes " + " ".join(f"{t}={h[:12]}"

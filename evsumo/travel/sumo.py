@@ -27,7 +27,7 @@ import time
 import warnings
 import weakref
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -461,7 +461,8 @@ class SumoTravel(TravelModel):
         lat, lon, miles = self.where_many(np.array([leg.car]), {leg.car: leg})
         return LegResult(float(miles[0]), now - leg.start_s, float(lat[0]), float(lon[0]))
 
-    def where_many(self, cars: np.ndarray, legs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None] | Mapping[int, Leg]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`where` of several cars, each on its running leg ``legs[car]``: positions
         read from SUMO once per step and vehicle, and placed on the map in one call."""
         cars_list = cars.tolist()

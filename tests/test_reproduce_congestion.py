@@ -291,3 +291,13 @@ def test_network_against_estimate_is_paired_by_seed(tmp_path):
     # the two identical night scenarios count once: 3 pairs, not 6
     assert "| Table 3 | pickup min | 3 | -0.10 ± 0.30 | 0.622 | 2 |" in text
     assert "| both tables | pickup min | 9 | -0.37 ± 0.27 | 0.004 | 8 |" in text
+
+
+def test_the_documents_commands_carry_the_seeds_it_was_run_with(runs_dir, tmp_path):
+    kpis = tool.collect_congestion(runs_dir, seeds=3)
+    args = ("manhattan", tmp_path / "absent.json", tmp_path / "no-calls.json",
+            tool.kept_discussion(tmp_path / "absent.md"), "runs/congestion-full", " --scale 1")
+    one = tool.congestion_markdown(kpis, *args, seeds=1)
+    assert "python tools/reproduce_paper.py --net manhattan --scale 1 --seeds 1 --jobs 1" in one
+    assert "--seeds 3" not in one
+    assert "--scale 1 --seeds 3 --jobs 1" in tool.congestion_markdown(kpis, *args)

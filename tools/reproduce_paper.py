@@ -707,10 +707,11 @@ def kept_discussion(doc: Path) -> list[str]:
 
 def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_cost: Path,
                         calls: Path, discussion: list[str], out: str = "runs/congestion",
-                        options: str = "") -> str:
+                        options: str = "", seeds: int = 3) -> str:
     """The whole of docs/congestion-results.md from the collected runs, the recorded
     ``--eta-cost`` measurements and calls; ``out`` (relative to the project) and ``options``
-    (the call's options other than --net, --seeds, --jobs, --collect) go into its commands."""
+    (the call's options other than --net, --seeds, --jobs, --collect) and ``seeds`` go into its
+    commands."""
     lines = [
         "# The paper's tables under congestion",
         "",
@@ -725,7 +726,7 @@ def congestion_markdown(kpis: dict[tuple[str, str], list[dict]], net: str, eta_c
         "`charging.eta = \"network\"`). Regenerate it with",
         "",
         "```",
-        f"python tools/reproduce_paper.py --net {net}{options} --seeds 3 --jobs 1"
+        f"python tools/reproduce_paper.py --net {net}{options} --seeds {seeds} --jobs 1"
         "   # with EVSUMO_DATA set",
         f"python tools/reproduce_paper.py --net {net}{options} --collect   # only this document",
         "```",
@@ -862,7 +863,7 @@ def congestion_main(args: argparse.Namespace) -> int:
     kpis = collect_congestion(args.out / "runs", args.seeds)
     text = congestion_markdown(kpis, args.net, args.out / "eta_cost.json", args.out / CALLS,
                                kept_discussion(args.doc), _in_project(args.out),
-                               call_options(args))
+                               call_options(args), args.seeds)
     args.doc.write_text(text)
     print(f"wrote {args.doc} from {sum(map(len, kpis.values()))} run(s)", file=sys.stderr)
     return 0

@@ -451,15 +451,12 @@ class SumoTravel(TravelModel):
 
     def where(self, leg: Leg) -> LegResult:
         """Where the car of a running leg is in SUMO now; the vehicle drives on."""
-        now = self.env.now
         leg = _sumo_leg(leg)
-        if leg.vid is None or leg.vid not in self._driving:
-            if leg.result is not None:
-                return leg.result
-            edge, pos = self._pos[leg.car]
-            return LegResult(0.0, now - leg.start_s, *self.roads.latlon_at(edge, pos))
+        if leg.result is not None and (leg.vid is None or leg.vid not in self._driving):
+            return leg.result   # ended, its event not processed yet: its whole result
         lat, lon, miles = self.where_many(np.array([leg.car]), {leg.car: leg})
-        return LegResult(float(miles[0]), now - leg.start_s, float(lat[0]), float(lon[0]))
+        return LegResult(float(miles[0]), self.env.now - leg.start_s, float(lat[0]),
+                         float(lon[0]))
 
     def where_many(self, cars: np.ndarray, legs: Sequence[Leg | None] | Mapping[int, Leg]
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import simpy
-from sumo_grid import GridRun
+from sumo_grid import METERS_PER_MILE, GridRun
 
 import evsumo
 from evsumo.errors import EvsumoError
@@ -417,8 +417,8 @@ def test_positions_of_driving_cars_are_read_once_a_step_and_follow_the_step(grid
         # within a step the answer is SUMO's: a fresh read gives the same edge and position
         for c in driving:
             edge, pos, metres = h.travel._where(legs[c].vid, legs[c])
-            assert h.travel._seen_now[legs[c].vid][:3] == (edge, pos, max(metres, 0.0))
             assert (lat[c], lon[c]) == h.travel.roads.latlon_at(edge, pos)
+            assert miles[c] == max(metres, 0.0) / METERS_PER_MILE
         before = lat.copy(), lon.copy(), miles.copy()
         h.env.run(until=until + 10)   # two steps later the cars have moved on
         later = h.travel.where_many(cars, legs)

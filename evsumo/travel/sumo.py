@@ -160,9 +160,9 @@ class SumoTravel(TravelModel):
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
         self._driving: dict[str, SumoLeg] = {}  # SUMO vehicle id -> leg
-        # vehicle id -> (edge, pos, metres driven, lat, lon) in SUMO's current step: a vehicle
+        # vehicle id -> (metres driven, lat, lon) in SUMO's current step: a vehicle
         # moves only when SUMO steps, and the requests of one step ask for the same cars
-        self._seen_now: dict[str, tuple[str, float, float, float, float]] = {}
+        self._seen_now: dict[str, tuple[float, float, float]] = {}
         self._unestimated: list[SumoLeg] = []  # legs started since the last estimates
         self._snap_reports: list[SnapReport] = []
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
@@ -477,7 +477,7 @@ class SumoTravel(TravelModel):
                 edge, pos = self._pos[leg.car]
                 todo.append((i, None, edge, pos, 0.0))
             elif vid in seen:
-                _, _, metres, lat[i], lon[i] = seen[vid]
+                metres, lat[i], lon[i] = seen[vid]
                 miles[i] = metres / METERS_PER_MILE
             else:
                 try:
@@ -487,11 +487,11 @@ class SumoTravel(TravelModel):
                 todo.append((i, vid, edge, pos, max(metres, 0.0)))
         if todo:
             at_lat, at_lon = self.roads.latlon_many([t[2] for t in todo], [t[3] for t in todo])
-            for (i, vid, edge, pos, metres), a, b in zip(todo, at_lat.tolist(),
-                                                          at_lon.tolist(), strict=True):
+            for (i, vid, _, _, metres), a, b in zip(todo, at_lat.tolist(),
+                                                    at_lon.tolist(), strict=True):
                 lat[i], lon[i], miles[i] = a, b, metres / METERS_PER_MILE
                 if vid is not None:
-                    seen[vid] = (edge, pos, metres, a, b)
+                    seen[vid] = (metres, a, b)
         return lat, lon, miles
 
     def interrupt(self, leg: Leg) -> LegResult:

@@ -54,9 +54,10 @@ def test_each_due_vehicle_is_looked_at_once_a_step_and_no_other(micro):
             n += 1
             check.forget(vid)
             routes[vid] = rng.sample(EDGES, rng.randrange(1, 6))
-            check.watch(vid, routes[vid], 0.0, 5.0, now)
-            assert check.route_m(vid) == functools.reduce(  # the bits of a left-to-right sum
-                operator.add, map(LENGTH.__getitem__, routes[vid]), 0.0)
+            before = check.watch(vid, routes[vid], 0.0, 5.0, now)
+            assert before == tuple(functools.reduce(  # the bits of left-to-right sums
+                operator.add, map(LENGTH.__getitem__, routes[vid][:i]), 0.0)
+                for i in range(len(routes[vid]) + 1))
             sumo.road[vid] = ""
         for vid in list(routes):
             r = rng.random()

@@ -90,6 +90,7 @@ class SumoLeg(Leg):
     dest_road: tuple[str, float] = ("", 0.0)    # (edge, pos) of the target
     vid: str | None = None                      # SUMO vehicle id, once it was added
     edges: tuple[str, ...] = ()                 # its route
+    before: tuple[float, ...] = ()              # before[i]: length of edges[:i], left to right
     result: LegResult | None = None             # how it ended, once it has
 
 
@@ -444,7 +445,7 @@ class SumoTravel(TravelModel):
         leg.vid, leg.edges = vid, edges
         self._driving[vid] = leg
         self._car_leg[car] = leg
-        self._check.watch(vid, edges, o_pos, d_pos, self._sumo_t)
+        leg.before = self._check.watch(vid, edges, o_pos, d_pos, self._sumo_t)
         if self._wake is not None and not self._wake.triggered:
             self._wake.succeed()
         return leg
@@ -637,7 +638,6 @@ class SumoTravel(TravelModel):
         with route index ``index``; ``micro_m``: micro's ``getDistance``, else from the route
         (meso's ``getDistance`` counts completed edges twice)."""
         edges = leg.edges
-        o_pos = leg.origin_road[1]
         if road.startswith(":"):  # micro, crossing a junction: stand at the next edge's start
             index = min(index + 1, len(edges) - 1)
             edge, pos = edges[index], 0.0
@@ -646,7 +646,7 @@ class SumoTravel(TravelModel):
         if micro_m is not None:
             metres = micro_m
         else:
-            metres = sum(map(self._edge_m.__getitem__, edges[:index])) + pos - o_pos
+            metres = leg.before[index] + pos - leg.origin_road[1]
         length = self._edge_m[edge]
         return edge, float(min(max(pos, 0.1), max(length - 0.1, 0.1))), float(metres)
 
@@ -712,7 +712,7 @@ class SumoTravel(TravelModel):
             if vid in colliding:
                 self._gone(vid, leg, "collision", "removed_vehicles")
             elif self._check.reached(vid, self._sumo_t):
-                self._arrived(leg, self._check.route_m(vid))
+                self._arrived(leg)
                 self._check.forget(vid)
             else:
                 self._gone(vid, leg, "removed", "removed_vehicles")
@@ -731,12 +731,11 @@ class SumoTravel(TravelModel):
         self._finish(leg, LegResult(max(metres, 0.0) / METERS_PER_MILE,
                                     self.env.now - leg.start_s, lat, lon, reason))
 
-    def _arrived(self, leg: SumoLeg, route_m: float) -> None:
-        """Finish a leg whose vehicle reached its target; ``route_m``: its route edges'
-        summed length."""
+    def _arrived(self, leg: SumoLeg) -> None:
+        """Finish a leg whose vehicle reached its target."""
         o_pos = leg.origin_road[1]
         d_edge, d_pos = leg.dest_road
-        metres = route_m - o_pos - self._edge_m[leg.edges[-1]] + d_pos
+        metres = leg.before[-1] - o_pos - self._edge_m[leg.edges[-1]] + d_pos
         duration = self.env.now - leg.start_s
         self._pos[leg.car] = (d_edge, d_pos)
         started = int(leg.start_s // 3600)

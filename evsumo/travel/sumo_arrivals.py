@@ -69,17 +69,15 @@ class ArrivalCheck:
         self.looks = 0  # vehicles looked at so far
 
     def watch(self, vid: str, edges: Sequence[str], o_pos: float, d_pos: float,
-              now: float) -> None:
-        """Start watching a vehicle added to SUMO at ``o_pos`` on ``edges[0]`` at ``now``."""
+              now: float) -> tuple[float, ...]:
+        """Start watching a vehicle added to SUMO at ``o_pos`` on ``edges[0]`` at ``now``;
+        returns the route's prefix lengths (entry ``i``: ``edges[:i]`` summed left to right)."""
         edges = tuple(edges)
         before = tuple(accumulate(map(self._length, edges), initial=0.0))
         top = _SPEED_FACTOR_MAX * max(map(self._speed, edges))
         self._watched[vid] = _Watched(edges, before, float(d_pos), top, top * self.step_s,
                                       Seen(edges[0], o_pos, 0, 0.0), now, now)
-
-    def route_m(self, vid: str) -> float:
-        """The length of a watched vehicle's route: its edges' lengths summed left to right."""
-        return self._watched[vid].before[-1]
+        return before
 
     def forget(self, vid: str) -> Seen | None:
         """Stop watching ``vid``; returns where it was last seen."""

@@ -108,3 +108,20 @@ def test_many_points_along_edges_have_each_points_bits(grid_index):
         one_lat, one_lon = index.to_latlon(one)
         assert (lat[k], lon[k]) == (one_lat[0], one_lon[0])
         assert index.latlon_at(index.edge_ids[e], p) == (lat[k], lon[k])
+
+
+def test_a_point_along_a_polyline_has_np_interps_bits():
+    # latlon_many walks shapes in Python; curved edges (many points, repeated points) included
+    from evsumo.travel.sumo_snap import _point_along, _shape_along
+
+    rng = np.random.default_rng(11)
+    for n in (2, 3, 7, 13):
+        for _ in range(50):
+            shape = np.cumsum(rng.normal(0.0, 40.0, (n, 2)), axis=0)  # near 0: every bit shows
+            if n > 2:
+                shape[n // 2] = shape[n // 2 - 1]     # a zero-length segment
+            cum, xs, ys = _shape_along(shape)
+            ms = [*rng.uniform(0.0, cum[-1], 20).tolist(), *cum, 0.0, cum[-1]]
+            for m in ms:
+                want = (np.interp(m, cum, shape[:, 0]), np.interp(m, cum, shape[:, 1]))
+                assert _point_along(cum, xs, ys, m) == want

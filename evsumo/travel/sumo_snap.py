@@ -7,6 +7,7 @@ Points farther than ``max_m`` from any road are reported as not ok — never mov
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -114,7 +115,8 @@ class RoadIndex:
         self._scale, self._sample_seg = arrays["scale"], arrays["sample_seg"]
         self._spacing = float(arrays["spacing_m"])
         self._tree = _kdtree(arrays["samples"])
-        self._along: dict[int, np.ndarray] = {}   # per edge: metres of its shape's points
+        # per edge, once asked: metres along its shape at each shape point, and the points' x, y
+        self._along: dict[int, tuple[list[float], list[float], list[float]]] = {}
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The index as named arrays (:attr:`SAVED`)."""
@@ -192,14 +194,28 @@ class RoadIndex:
         xy = np.empty((len(edge_ids), 2))
         for k, (edge_id, p) in enumerate(zip(edge_ids, pos, strict=True)):
             i = self._index[edge_id]
-            shape = self._shapes[i]
-            cum = self._along.get(i)
-            if cum is None:
-                cum = self._along[i] = np.concatenate(
-                    [[0.0], np.cumsum(np.hypot(*(shape[1:] - shape[:-1]).T))])
-            along = float(np.clip(p / self._scale[i], 0.0, cum[-1]))
-            xy[k] = np.interp(along, cum, shape[:, 0]), np.interp(along, cum, shape[:, 1])
+            along = self._along.get(i)
+            if along is None:
+                along = self._along[i] = _shape_along(self._shapes[i])
+            xy[k] = _point_along(*along, min(max(p / float(self._scale[i]), 0.0), along[0][-1]))
         return self.to_latlon(xy)
+
+
+def _shape_along(shape: np.ndarray) -> tuple[list[float], list[float], list[float]]:
+    """Metres along a polyline at each of its points, and the points' x and y, as lists."""
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*(shape[1:] - shape[:-1]).T))])
+    return cum.tolist(), shape[:, 0].tolist(), shape[:, 1].tolist()
+
+
+def _point_along(cum: list[float], xs: list[float], ys: list[float], m: float
+                 ) -> tuple[float, float]:
+    """The point ``m`` metres along a polyline (``0 <= m <= cum[-1]``): ``np.interp``'s
+    formula and bits, without its per-call cost (it ran twice per point)."""
+    if m >= cum[-1]:
+        return xs[-1], ys[-1]
+    j = bisect_right(cum, m) - 1      # cum[j] <= m < cum[j + 1]
+    dm, t = cum[j + 1] - cum[j], m - cum[j]
+    return ((xs[j + 1] - xs[j]) / dm * t + xs[j], (ys[j + 1] - ys[j]) / dm * t + ys[j])
 
 
 def _kdtree(points: np.ndarray):

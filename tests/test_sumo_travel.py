@@ -414,13 +414,18 @@ def test_positions_of_driving_cars_are_read_once_a_step_and_follow_the_step(grid
         for c in cars.tolist():
             one = h.travel.where(legs[c])
             assert (one.lat, one.lon, one.distance_mi) == (lat[c], lon[c], miles[c])
-        # within a step the answer is SUMO's: a fresh read gives the same edge and position
+        # within a step the answer is SUMO's: a fresh read gives the same edge and position,
+        # and the road position network ETAs start from is the one read
         for c in driving:
             edge, pos, metres = h.travel._where(legs[c].vid, legs[c])
             assert (lat[c], lon[c]) == h.travel.roads.latlon_at(edge, pos)
             assert miles[c] == max(metres, 0.0) / METERS_PER_MILE
+            assert h.travel._car_road(c, *points[c]) == (edge, pos)
         before = lat.copy(), lon.copy(), miles.copy()
         h.env.run(until=until + 10)   # two steps later the cars have moved on
+        roads = {c: h.travel._car_road(c, *points[c]) for c in driving}   # before any read
         later = h.travel.where_many(cars, legs)
         moved = [c for c in driving if not legs[c].done.triggered]
         assert any(later[2][c] > before[2][c] for c in moved)
+        for c in moved:
+            assert roads[c] == h.travel._where(legs[c].vid, legs[c])[:2]

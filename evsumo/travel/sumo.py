@@ -161,9 +161,9 @@ class SumoTravel(TravelModel):
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
         self._driving: dict[str, SumoLeg] = {}  # SUMO vehicle id -> leg
-        # vehicle id -> (metres driven, lat, lon) in SUMO's current step: a vehicle
+        # vehicle id -> (edge, pos, metres driven, lat, lon) in SUMO's current step: a vehicle
         # moves only when SUMO steps, and the requests of one step ask for the same cars
-        self._seen_now: dict[str, tuple[float, float, float]] = {}
+        self._seen_now: dict[str, tuple[str, float, float, float, float]] = {}
         self._unestimated: list[SumoLeg] = []  # legs started since the last estimates
         self._snap_reports: list[SnapReport] = []
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
@@ -478,7 +478,7 @@ class SumoTravel(TravelModel):
                 edge, pos = self._pos[leg.car]
                 todo.append((i, None, edge, pos, 0.0))
             elif vid in seen:
-                metres, lat[i], lon[i] = seen[vid]
+                _, _, metres, lat[i], lon[i] = seen[vid]
                 miles[i] = metres / METERS_PER_MILE
             else:
                 try:
@@ -488,11 +488,11 @@ class SumoTravel(TravelModel):
                 todo.append((i, vid, edge, pos, max(metres, 0.0)))
         if todo:
             at_lat, at_lon = self.roads.latlon_many([t[2] for t in todo], [t[3] for t in todo])
-            for (i, vid, _, _, metres), a, b in zip(todo, at_lat.tolist(),
-                                                    at_lon.tolist(), strict=True):
+            for (i, vid, edge, pos, metres), a, b in zip(todo, at_lat.tolist(),
+                                                          at_lon.tolist(), strict=True):
                 lat[i], lon[i], miles[i] = a, b, metres / METERS_PER_MILE
                 if vid is not None:
-                    seen[vid] = (metres, a, b)
+                    seen[vid] = (edge, pos, metres, a, b)
         return lat, lon, miles
 
     def interrupt(self, leg: Leg) -> LegResult:
@@ -565,6 +565,9 @@ class SumoTravel(TravelModel):
         (a car the model has not placed: its snapped ``(lat, lon)``)."""
         leg = self._car_leg.get(car)
         if leg is not None and leg.vid in self._driving:
+            seen = self._seen_now.get(leg.vid)
+            if seen is not None:   # where_many read it in this step
+                return seen[0], seen[1]
             try:
                 edge, pos, _ = self._where(leg.vid, leg)
                 return edge, pos

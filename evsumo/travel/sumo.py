@@ -90,6 +90,7 @@ class SumoLeg(Leg):
     dest_road: tuple[str, float] = ("", 0.0)    # (edge, pos) of the target
     vid: str | None = None                      # SUMO vehicle id, once it was added
     edges: tuple[str, ...] = ()                 # its route
+    before: tuple[float, ...] = ()              # before[i]: length of edges[:i], left to right
     result: LegResult | None = None             # how it ended, once it has
 
 
@@ -160,9 +161,9 @@ class SumoTravel(TravelModel):
         self._pos: dict[int, tuple[str, float]] = {}  # car -> (edge, pos) while not driving
         self._snapped: dict[tuple[float, float], tuple[str, float]] = {}
         self._driving: dict[str, SumoLeg] = {}  # SUMO vehicle id -> leg
-        # vehicle id -> (metres driven, lat, lon) in SUMO's current step: a vehicle
+        # vehicle id -> (edge, pos, metres driven, lat, lon) in SUMO's current step: a vehicle
         # moves only when SUMO steps, and the requests of one step ask for the same cars
-        self._seen_now: dict[str, tuple[float, float, float]] = {}
+        self._seen_now: dict[str, tuple[str, float, float, float, float]] = {}
         self._unestimated: list[SumoLeg] = []  # legs started since the last estimates
         self._snap_reports: list[SnapReport] = []
         self._hourly: dict[int, list[float]] = {}  # hour -> [legs, metres, seconds]
@@ -444,7 +445,7 @@ class SumoTravel(TravelModel):
         leg.vid, leg.edges = vid, edges
         self._driving[vid] = leg
         self._car_leg[car] = leg
-        self._check.watch(vid, edges, o_pos, d_pos, self._sumo_t)
+        leg.before = self._check.watch(vid, edges, o_pos, d_pos, self._sumo_t)
         if self._wake is not None and not self._wake.triggered:
             self._wake.succeed()
         return leg
@@ -477,7 +478,7 @@ class SumoTravel(TravelModel):
                 edge, pos = self._pos[leg.car]
                 todo.append((i, None, edge, pos, 0.0))
             elif vid in seen:
-                metres, lat[i], lon[i] = seen[vid]
+                _, _, metres, lat[i], lon[i] = seen[vid]
                 miles[i] = metres / METERS_PER_MILE
             else:
                 try:
@@ -487,11 +488,11 @@ class SumoTravel(TravelModel):
                 todo.append((i, vid, edge, pos, max(metres, 0.0)))
         if todo:
             at_lat, at_lon = self.roads.latlon_many([t[2] for t in todo], [t[3] for t in todo])
-            for (i, vid, _, _, metres), a, b in zip(todo, at_lat.tolist(),
-                                                    at_lon.tolist(), strict=True):
+            for (i, vid, edge, pos, metres), a, b in zip(todo, at_lat.tolist(),
+                                                          at_lon.tolist(), strict=True):
                 lat[i], lon[i], miles[i] = a, b, metres / METERS_PER_MILE
                 if vid is not None:
-                    seen[vid] = (metres, a, b)
+                    seen[vid] = (edge, pos, metres, a, b)
         return lat, lon, miles
 
     def interrupt(self, leg: Leg) -> LegResult:
@@ -564,6 +565,9 @@ class SumoTravel(TravelModel):
         (a car the model has not placed: its snapped ``(lat, lon)``)."""
         leg = self._car_leg.get(car)
         if leg is not None and leg.vid in self._driving:
+            seen = self._seen_now.get(leg.vid)
+            if seen is not None:   # where_many read it in this step
+                return seen[0], seen[1]
             try:
                 edge, pos, _ = self._where(leg.vid, leg)
                 return edge, pos
@@ -637,7 +641,6 @@ class SumoTravel(TravelModel):
         with route index ``index``; ``micro_m``: micro's ``getDistance``, else from the route
         (meso's ``getDistance`` counts completed edges twice)."""
         edges = leg.edges
-        o_pos = leg.origin_road[1]
         if road.startswith(":"):  # micro, crossing a junction: stand at the next edge's start
             index = min(index + 1, len(edges) - 1)
             edge, pos = edges[index], 0.0
@@ -646,7 +649,7 @@ class SumoTravel(TravelModel):
         if micro_m is not None:
             metres = micro_m
         else:
-            metres = sum(map(self._edge_m.__getitem__, edges[:index])) + pos - o_pos
+            metres = leg.before[index] + pos - leg.origin_road[1]
         length = self._edge_m[edge]
         return edge, float(min(max(pos, 0.1), max(length - 0.1, 0.1))), float(metres)
 
@@ -712,7 +715,7 @@ class SumoTravel(TravelModel):
             if vid in colliding:
                 self._gone(vid, leg, "collision", "removed_vehicles")
             elif self._check.reached(vid, self._sumo_t):
-                self._arrived(leg, self._check.route_m(vid))
+                self._arrived(leg)
                 self._check.forget(vid)
             else:
                 self._gone(vid, leg, "removed", "removed_vehicles")
@@ -731,12 +734,11 @@ class SumoTravel(TravelModel):
         self._finish(leg, LegResult(max(metres, 0.0) / METERS_PER_MILE,
                                     self.env.now - leg.start_s, lat, lon, reason))
 
-    def _arrived(self, leg: SumoLeg, route_m: float) -> None:
-        """Finish a leg whose vehicle reached its target; ``route_m``: its route edges'
-        summed length."""
+    def _arrived(self, leg: SumoLeg) -> None:
+        """Finish a leg whose vehicle reached its target."""
         o_pos = leg.origin_road[1]
         d_edge, d_pos = leg.dest_road
-        metres = route_m - o_pos - self._edge_m[leg.edges[-1]] + d_pos
+        metres = leg.before[-1] - o_pos - self._edge_m[leg.edges[-1]] + d_pos
         duration = self.env.now - leg.start_s
         self._pos[leg.car] = (d_edge, d_pos)
         started = int(leg.start_s // 3600)

@@ -481,10 +481,7 @@ class SumoTravel(TravelModel):
                 _, _, metres, lat[i], lon[i] = seen[vid]
                 miles[i] = metres / METERS_PER_MILE
             else:
-                try:
-                    edge, pos, metres = self._where(vid, leg)
-                except self._errors:
-                    (edge, pos), metres = leg.origin_road, 0.0
+                edge, pos, metres = self._where_or_start(vid, leg)
                 todo.append((i, vid, edge, pos, max(metres, 0.0)))
         if todo:
             at_lat, at_lon = self.roads.latlon_many([t[2] for t in todo], [t[3] for t in todo])
@@ -568,11 +565,8 @@ class SumoTravel(TravelModel):
             seen = self._seen_now.get(leg.vid)
             if seen is not None:   # where_many read it in this step
                 return seen[0], seen[1]
-            try:
-                edge, pos, _ = self._where(leg.vid, leg)
-                return edge, pos
-            except self._errors:
-                return leg.origin_road
+            edge, pos, _ = self._where_or_start(leg.vid, leg)
+            return edge, pos
         return self._pos.get(car) or self._road_of(lat, lon)
 
     def _refresh_weights(self) -> None:
@@ -634,6 +628,14 @@ class SumoTravel(TravelModel):
             return o_edge, o_pos, 0.0
         micro_m = v.getDistance(vid) if self.mode == "micro" else None
         return self._on_route(leg, road, v.getLanePosition(vid), v.getRouteIndex(vid), micro_m)
+
+    def _where_or_start(self, vid: str, leg: SumoLeg) -> tuple[str, float, float]:
+        """:meth:`_where`, or the leg's start (0 m driven) when SUMO cannot say."""
+        try:
+            return self._where(vid, leg)
+        except self._errors:
+            o_edge, o_pos = leg.origin_road
+            return o_edge, o_pos, 0.0
 
     def _on_route(self, leg: SumoLeg, road: str, lane_pos: float, index: int,
                   micro_m: float | None = None) -> tuple[str, float, float]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import sumolib
@@ -125,3 +127,5 @@ def test_a_point_along_a_polyline_has_np_interps_bits():
             for m in ms:
                 want = (np.interp(m, cum, shape[:, 0]), np.interp(m, cum, shape[:, 1]))
                 assert _point_along(cum, xs, ys, m) == want
+            nan = _point_along(cum, xs, ys, math.nan)   # np.interp's NaN, not an IndexError
+            assert np.isnan(nan).all() and np.isnan(np.interp(math.nan, cum, shape[:, 0]))

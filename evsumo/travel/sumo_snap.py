@@ -7,6 +7,7 @@ Points farther than ``max_m`` from any road are reported as not ok — never mov
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -209,11 +210,13 @@ def _shape_along(shape: np.ndarray) -> tuple[list[float], list[float], list[floa
 
 def _point_along(cum: list[float], xs: list[float], ys: list[float], m: float
                  ) -> tuple[float, float]:
-    """The point ``m`` metres along a polyline (``0 <= m <= cum[-1]``): ``np.interp``'s
-    formula and bits, without its per-call cost (it ran twice per point)."""
+    """The point ``m`` metres along a polyline (``0 <= m <= cum[-1]``; NaN for NaN):
+    ``np.interp``'s formula and bits, without its per-call cost (it ran twice per point)."""
     if m >= cum[-1]:
         return xs[-1], ys[-1]
     j = bisect_right(cum, m) - 1      # cum[j] <= m < cum[j + 1]
+    if j == len(cum) - 1:  # only a NaN gets here; np.interp gives NaN too
+        return math.nan, math.nan
     dm, t = cum[j + 1] - cum[j], m - cum[j]
     return ((xs[j + 1] - xs[j]) / dm * t + xs[j], (ys[j + 1] - ys[j]) / dm * t + ys[j])
 

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import subprocess
+from pathlib import Path
+
 import pytest
 from tool_module import load_tool
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.sumo
@@ -47,3 +52,41 @@ def test_bench_sumo_names_the_paper_scenarios_it_knows(capsys):
         bench.main(["--skip-build", "--paper", "table9"])
     assert stop.value.code == 2
     assert "table3_1_closest_available" in capsys.readouterr().err
+
+
+def _git_checkout() -> bool:
+    found = subprocess.run(["git", "rev-parse", "--verify", "HEAD"], cwd=REPO,
+                           capture_output=True)
+    return found.returncode == 0
+
+
+@pytest.mark.sumo
+def test_bench_against_runs_a_revision_and_this_tree_in_turn(data_dir, grid, capsys):
+    if not _git_checkout():
+        pytest.skip("the project folder is not a git checkout: bench_against needs git")
+    against = load_tool("bench_against")
+    bench_args = ["--skip-build", "--net", str(grid), "--hours", "0.1", "--fleet", "20",
+                  "--trips-per-day", "200000", "--hashes"]
+    assert against.main(["HEAD", "--rounds", "2", "--", *bench_args]) == 0
+    out = capsys.readouterr().out
+    runs = [line for line in out.splitlines() if line.startswith("round ") and "hashes" not in
+            line and "simulated s per wall s" in line]
+    assert len(runs) == 4
+    assert runs[0].startswith("round 1, HEAD") and runs[3].startswith("round 2, HEAD")
+    assert len({line.split(") ", 1)[1] for line in runs}) == 1  # same code: same event log
+    assert "wall: HEAD / " in out and "cpu: HEAD / " in out
+
+
+def test_bench_against_reads_the_bench_output_of_older_revisions():
+    against = load_tool("bench_against")
+    old = ("[meso] 109 simulated s per wall s (132 s wall for 4 h; engine loop 132 s); peak RSS "
+           "0.80 GB\n[meso] time: SUMO stepping 28 s (21%), routing 66 s (50%)\n")
+    new = ("[meso] 395 simulated s per wall s (36.4 s wall for 4 h; engine loop 36 s), 396 per "
+           "CPU s (36.4 CPU s; load average 0.7); peak RSS 0.85 GB\n"
+           "[meso] hashes events=d79d0b838a0b legs=6069a5299864 trips=2e8e792923bd\n")
+    o, n = against.parse_bench(old), against.parse_bench(new)
+    assert (o["rate"], o["wall"], o["hashes"]) == (109, 132.0, "")
+    assert o["cpu"] != o["cpu"]  # NaN: that bench printed no CPU time
+    assert (n["rate"], n["wall"], n["cpu"]) == (395, 36.4, 36.4)
+    assert n["hashes"] == "events=d79d0b838a0b legs=6069a5299864 trips=2e8e792923bd"
+    assert against.parse_bench("Traceback (most recent call last):\n") is None

@@ -82,17 +82,17 @@ def main(argv: list[str] | None = None) -> int:
         try:
             ratios: dict[str, list[float]] = {"wall": [], "cpu": []}
             for round_ in range(1, args.rounds + 1):
-                order = [(args.rev, other), (here, REPO)]
+                order = [("rev", args.rev, other), ("here", here, REPO)]
                 if round_ % 2 == 0:
                     order.reverse()
                 runs = {}
-                for name, tree in order:
-                    r = runs[name] = bench_once(tree, bench_args)
+                for role, name, tree in order:
+                    r = runs[role] = bench_once(tree, bench_args)
                     print(f"round {round_}, {name}: {r['rate']} simulated s per wall s, "
                           f"{r['wall']:.1f} s wall, {r['cpu']:.1f} CPU s (load average "
                           f"{r['load']:.1f}) {r['hashes']}", flush=True)
                 for clock in ratios:
-                    ratios[clock].append(runs[args.rev][clock] / runs[here][clock])
+                    ratios[clock].append(runs["rev"][clock] / runs["here"][clock])
                 print(f"round {round_}: {args.rev} / {here} = {ratios['wall'][-1]:.2f}x wall, "
                       f"{ratios['cpu'][-1]:.2f}x CPU (nan: a bench without CPU times)",
                       flush=True)
